@@ -1,0 +1,660 @@
+"""Scene specs: the validated description of a pipe, its probe, its motion and its rendering.
+
+A spec is a TOML file (``scenes/*.toml``). Every quantity carries a unit and is stored
+in SI after validation. Unknown keys, wrong types, missing units and impossible values
+are errors that name the file and the field path (see :func:`load_spec`).
+
+The spec model knows nothing about Mitsuba; ``sim.mitsuba_scene`` turns it into one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from .units import Angle, Frequency, Intensity, Length, Radiance, Resolution, Speed, Time
+
+SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
+
+
+class SpecError(ValueError):
+    """A scene spec that cannot be used; the message is one line naming file and field."""
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+# --------------------------------------------------------------------------- pipe
+
+
+class Straight(_Model):
+    """A straight run of pipe."""
+
+    type: Literal["straight"]
+    length: Length = Field(description="Length along the centreline.", gt=0)
+
+
+class Bend(_Model):
+    """A circular bend (an arc of the centreline)."""
+
+    type: Literal["bend"]
+    radius: Length = Field(description="Bend radius of the centreline.", gt=0)
+    angle: Angle = Field(description="Bend angle, up to 180 deg.", gt=0, le=math.pi + 1e-9)
+    toward: Literal["up", "down", "left", "right"] = Field(
+        description="Direction the pipe turns toward, seen looking along +s with θ = 0 on top."
+    )
+
+
+class Reducer(_Model):
+    """A concentric reducer (or expander): the section size changes linearly along it."""
+
+    type: Literal["reducer"]
+    length: Length = Field(description="Length along the centreline.", gt=0)
+    diameter: Length | None = Field(None, description="Diameter at its end (round).", gt=0)
+    width: Length | None = Field(None, description="Width at its end (box).", gt=0)
+    height: Length | None = Field(None, description="Height at its end (box).", gt=0)
+
+
+Segment = Annotated[Straight | Bend | Reducer, Field(discriminator="type")]
+
+
+class Pipe(_Model):
+    """The pipe: its cross-section, its centreline and its ends."""
+
+    section: Literal["round", "box"] = Field(description="Cross-section shape.")
+    diameter: Length | None = Field(None, description="Inner diameter (round sections).", gt=0)
+    width: Length | None = Field(None, description="Inner width (box sections).", gt=0)
+    height: Length | None = Field(None, description="Inner height (box sections).", gt=0)
+    wall_thickness: Length = Field(
+        0.002, description="Wall thickness: the depth of holes and slots.", gt=0
+    )
+    heading: Angle = Field(0.0, description="Azimuth of the first segment, from +X toward +Y.")
+    inclination: Angle = Field(
+        0.0,
+        description="Elevation of the first segment; '-90 deg' is a shaft going down.",
+        ge=-math.pi / 2 - 1e-9,
+        le=math.pi / 2 + 1e-9,
+    )
+    segments: list[Segment] = Field(description="Centreline pieces, in order.", min_length=1)
+    start: Literal["open", "closed"] = Field("open", description="The start of the pipe.")
+    end: Literal["open", "closed"] = Field(
+        "open", description="The end of the pipe; 'closed' puts a floor/cap there."
+    )
+
+    @model_validator(mode="after")
+    def _sizes(self) -> Pipe:
+        if self.section == "round":
+            if self.diameter is None:
+                raise ValueError("a round section needs 'diameter'")
+            if self.width is not None or self.height is not None:
+                raise ValueError("a round section takes 'diameter', not 'width'/'height'")
+        else:
+            if self.width is None or self.height is None:
+                raise ValueError("a box section needs 'width' and 'height'")
+            if self.diameter is not None:
+                raise ValueError("a box section takes 'width' and 'height', not 'diameter'")
+        size = self.max_size()
+        aspect = None if self.section == "round" else self.width / self.height
+        for i, seg in enumerate(self.segments):
+            if isinstance(seg, Bend) and seg.radius <= size / 2:
+                raise ValueError(
+                    f"segments[{i}]: bend radius {seg.radius * 1e3:g} mm must exceed half the "
+                    f"section size ({size * 500:g} mm)"
+                )
+            if isinstance(seg, Reducer):
+                if self.section == "round" and (seg.diameter is None or seg.width or seg.height):
+                    raise ValueError(f"segments[{i}]: a round reducer needs only 'diameter'")
+                if self.section == "box":
+                    if seg.width is None or seg.height is None or seg.diameter is not None:
+                        raise ValueError(f"segments[{i}]: a box reducer needs 'width' and 'height'")
+                    if abs(seg.width / seg.height - aspect) > 1e-6 * aspect:
+                        raise ValueError(
+                            f"segments[{i}]: a box reducer must keep the width/height ratio"
+                        )
+        return self
+
+    def max_size(self) -> float:
+        """Largest section dimension anywhere along the pipe (m)."""
+        sizes = [self.diameter or max(self.width, self.height)]
+        for seg in self.segments:
+            if isinstance(seg, Reducer):
+                sizes.append(seg.diameter or max(seg.width, seg.height))
+        return max(sizes)
+
+    def min_half_size(self) -> float:
+        """Smallest distance from the centreline to the wall anywhere (m)."""
+        halves = [(self.diameter or min(self.width, self.height)) / 2]
+        for seg in self.segments:
+            if isinstance(seg, Reducer):
+                halves.append((seg.diameter or min(seg.width, seg.height)) / 2)
+        return min(halves)
+
+    def length(self) -> float:
+        """Total centreline length (m)."""
+        return sum(s.radius * s.angle if isinstance(s, Bend) else s.length for s in self.segments)
+
+
+# --------------------------------------------------------------------------- wall
+
+
+Richness = Literal["poor", "medium", "rich"]
+RICHNESS_LEVELS: dict[str, float] = {"poor": 0.15, "medium": 0.5, "rich": 0.9}
+
+
+class Wall(_Model):
+    """The inner wall surface: material, texture richness and atlas resolution."""
+
+    material: Literal["brick", "pvc", "cement", "copper", "stainless", "corroded_steel"] = Field(
+        description="Wall material; decides colour, relief, roughness and metalness."
+    )
+    richness: Richness | Annotated[float, Field(ge=0, le=1)] = Field(
+        "medium",
+        description="Texture richness: 'poor', 'medium', 'rich' or a number in [0, 1]. "
+        "Poor walls starve feature matching, as in the seeds.",
+    )
+    colour: tuple[float, float, float] | None = Field(
+        None, description="Base colour override, linear RGB in [0, 1] (e.g. blue PVC)."
+    )
+    joint_spacing: Length | None = Field(
+        None, description="Spacing of pipe joints or rings painted on the wall.", gt=0
+    )
+    atlas_resolution: Resolution = Field(
+        description="Texel density of the wall atlas (e.g. '20 px/mm').", gt=0
+    )
+
+    def richness_value(self) -> float:
+        """Richness as a number in [0, 1]."""
+        if isinstance(self.richness, str):
+            return RICHNESS_LEVELS[self.richness]
+        return float(self.richness)
+
+
+# --------------------------------------------------------------------------- contents
+
+
+class Deposit(_Model):
+    """Material lying on or stuck to the wall (sediment, grease, scale): geometry and paint."""
+
+    type: Literal["sediment", "grease", "scale"]
+    s_start: Length = Field(description="Where it begins along s.", ge=0)
+    s_end: Length = Field(description="Where it ends along s.", gt=0)
+    theta: Angle = Field(math.pi, description="Angle of its middle (180 deg = bottom).")
+    extent: Angle = Field(
+        math.radians(90), description="Angular width around the wall.", gt=0, le=2 * math.pi
+    )
+    thickness: Length = Field(description="Largest thickness (how far it sticks out).", ge=0)
+
+    @model_validator(mode="after")
+    def _range(self) -> Deposit:
+        if self.s_end <= self.s_start:
+            raise ValueError("s_end must be greater than s_start")
+        return self
+
+
+class Water(_Model):
+    """Standing water at the bottom of a horizontal run."""
+
+    depth: Length = Field(description="Water depth at the lowest point.", gt=0)
+    s_start: Length = Field(0.0, description="Where the water begins along s.", ge=0)
+    s_end: Length | None = Field(None, description="Where it ends (default: the pipe end).", gt=0)
+    turbidity: float = Field(0.6, description="0 = clear, 1 = opaque brown.", ge=0, le=1)
+
+
+class Leaves(_Model):
+    """Fallen leaves lying on the bottom: painted into the atlas with a slight bulge."""
+
+    count: int = Field(description="Number of leaves.", ge=1)
+    size: Length = Field(description="Typical leaf length.", gt=0)
+    s_start: Length = Field(0.0, description="Where leaves begin along s.", ge=0)
+    s_end: Length | None = Field(None, description="Where they end (default: the pipe end).", gt=0)
+    spread: Angle = Field(
+        math.radians(60), description="Angular band around the bottom they lie in.", gt=0
+    )
+
+
+class _DefectBase(_Model):
+    s: Length = Field(description="Position along the centreline.", ge=0)
+    theta: Angle = Field(
+        description="Angle around the centreline from the top, clockwise looking along +s "
+        "(box sections: the direction from the centre).",
+    )
+
+
+class Hole(_DefectBase):
+    """A round hole through the wall."""
+
+    type: Literal["hole"]
+    diameter: Length = Field(gt=0, description="Hole diameter.")
+
+
+class Slot(_DefectBase):
+    """A machined slot through the wall (a stadium shape)."""
+
+    type: Literal["slot"]
+    length: Length = Field(gt=0, description="Slot length, end to end.")
+    width: Length = Field(gt=0, description="Slot width.")
+    orientation: Angle = Field(0.0, description="0 deg = along s, 90 deg = around the pipe.")
+
+
+class Crack(_DefectBase):
+    """A crack: a thin dark groove with a ragged path."""
+
+    type: Literal["crack"]
+    length: Length = Field(gt=0, description="Crack length.")
+    width: Length = Field(gt=0, description="Crack opening.")
+    depth: Length = Field(0.0005, gt=0, description="Groove depth.")
+    orientation: Angle = Field(0.0, description="0 deg = along s, 90 deg = around the pipe.")
+
+
+class Pit(_DefectBase):
+    """A corrosion pit: a small round depression in the wall."""
+
+    type: Literal["pit"]
+    diameter: Length = Field(gt=0, description="Pit diameter.")
+    depth: Length = Field(gt=0, description="Pit depth.")
+
+
+class Corrosion(_DefectBase):
+    """A corrosion patch: rust colour, roughness and a shallow loss of material."""
+
+    type: Literal["corrosion"]
+    size: Length = Field(gt=0, description="Patch diameter.")
+    depth: Length = Field(0.0002, ge=0, description="Mean material loss.")
+
+
+class Dent(_DefectBase):
+    """A dent: the wall pushed smoothly inward."""
+
+    type: Literal["dent"]
+    diameter: Length = Field(gt=0, description="Dent diameter.")
+    depth: Length = Field(gt=0, description="How far the wall is pushed in.")
+
+
+Defect = Annotated[Hole | Slot | Crack | Pit | Corrosion | Dent, Field(discriminator="type")]
+
+
+# --------------------------------------------------------------------------- probe
+
+
+class Camera(_Model):
+    """The camera: a COLMAP camera model and its image formation."""
+
+    model: Literal["PINHOLE", "OPENCV_FISHEYE", "EQUIRECTANGULAR"] = Field(
+        description="COLMAP camera model."
+    )
+    width: int = Field(description="Image width in pixels.", ge=16, le=8192)
+    height: int = Field(description="Image height in pixels.", ge=8, le=8192)
+    fov: Angle | None = Field(
+        None,
+        description="Field of view: horizontal (PINHOLE) or of the image circle (OPENCV_FISHEYE, "
+        "up to 200 deg). Used when 'params' is absent.",
+        gt=0,
+        le=math.radians(200) + 1e-9,
+    )
+    params: tuple[float, ...] | None = Field(
+        None, description="Exact COLMAP parameters (fx, fy, cx, cy[, k1..k4]) in pixels."
+    )
+    frame_rate: Frequency = Field(description="Video frame rate (e.g. '30 Hz').", gt=0)
+    shutter: Time = Field(0.01, description="Exposure time: the motion-blur interval.", ge=0)
+    motion_blur: bool = Field(True, description="Blur over the shutter interval.")
+    auto_exposure: bool = Field(True, description="Adjust the gain toward ae_target each frame.")
+    ae_target: float = Field(0.18, description="Mean linear signal auto-exposure aims for.", gt=0)
+    ae_time: Time = Field(0.3, description="Time constant of auto-exposure.", gt=0)
+    gain: float = Field(
+        1.0,
+        description="Signal per radiance-second (1/(W m^-2 sr^-1 s)); the fixed gain without "
+        "auto-exposure.",
+        gt=0,
+    )
+    noise: bool = Field(True, description="Shot and read noise.")
+    full_well: float = Field(8000, description="Electrons at saturation.", gt=0)
+    read_noise: float = Field(3.0, description="Read noise in electrons (RMS).", ge=0)
+    vignetting: float = Field(
+        0.35, description="Relative fall-off of brightness at the image edge (0 = off).", ge=0, lt=1
+    )
+    calibration_error: float = Field(
+        0.0,
+        description="Relative error of the nominal calibration written to camera.json.",
+        ge=0,
+        le=0.1,
+    )
+
+    @model_validator(mode="after")
+    def _geometry(self) -> Camera:
+        n_params = {"PINHOLE": 4, "OPENCV_FISHEYE": 8, "EQUIRECTANGULAR": 0}[self.model]
+        if self.width % 2 or self.height % 2:
+            raise ValueError("width and height must be even (H.264 4:2:0 video)")
+        if self.model == "EQUIRECTANGULAR":
+            if self.width != 2 * self.height:
+                raise ValueError("an EQUIRECTANGULAR camera must be 2:1 (width = 2 * height)")
+            if self.fov is not None or self.params:
+                raise ValueError("an EQUIRECTANGULAR camera takes neither 'fov' nor 'params'")
+            return self
+        if (self.fov is None) == (self.params is None):
+            raise ValueError(f"the {self.model} camera needs exactly one of 'fov' or 'params'")
+        if self.params is not None and len(self.params) != n_params:
+            raise ValueError(f"{self.model} takes {n_params} params, got {len(self.params)}")
+        if self.model == "PINHOLE" and self.fov is not None and self.fov >= math.radians(170):
+            raise ValueError("a PINHOLE field of view must be below 170 deg")
+        return self
+
+
+class Leds(_Model):
+    """LEDs mounted on the probe; they move with it."""
+
+    count: int = Field(0, description="Number of LEDs (0 = none).", ge=0)
+    ring_radius: Length = Field(0.002, description="Radius of the ring they sit on.", ge=0)
+    intensity: Intensity = Field(0.02, description="Radiant intensity of each LED on axis.", ge=0)
+    beam_angle: Angle = Field(
+        math.radians(120), description="Full cone angle of each beam.", gt=0, le=math.pi
+    )
+    pointing: Literal["forward", "radial"] = Field(
+        "forward",
+        description="'forward': along the optical axis (a ring around a lens); 'radial': "
+        "outward from the ring (lights around a 360° camera).",
+    )
+    tilt: Angle = Field(0.0, description="Outward tilt (forward) or elevation (radial) of beams.")
+    offset: Length = Field(0.0, description="Position of the ring ahead of the lens.")
+    colour: tuple[float, float, float] = Field(
+        (1.0, 0.95, 0.86), description="Linear RGB colour of the light (warm white)."
+    )
+
+
+class Probe(_Model):
+    """The inspection probe: camera, lights, how the camera sits and what carries it."""
+
+    camera: Camera = Field(description="The camera model and its image formation.")
+    leds: Leds = Field(default_factory=Leds, description="Lights on the probe.")
+    mount: Literal["axial", "transverse"] = Field(
+        "axial",
+        description="'axial': optical axis along +s, image up toward θ = 0; 'transverse': "
+        "camera upright across the pipe axis (a 360° camera hanging in a shaft).",
+    )
+    radius: Length = Field(0.002, description="Radius of the probe head (clearance check).", gt=0)
+    platform: Literal["none", "pole", "rope", "crawler"] = Field(
+        "none", description="What carries the camera; it is rendered and moves with the probe."
+    )
+    platform_size: Length = Field(0.01, description="Pole/rope radius or crawler half-width.", gt=0)
+
+
+# --------------------------------------------------------------------------- motion
+
+
+class Band(_Model):
+    """One band of shake or sway: random motion with energy between two frequencies."""
+
+    frequencies: tuple[Frequency, Frequency] = Field(description="Lowest and highest frequency.")
+    translation: Length = Field(0.0, description="RMS displacement across the pipe axis.", ge=0)
+    rotation: Angle = Field(0.0, description="RMS rotation about each axis across the view axis.")
+    roll: Angle = Field(0.0, description="RMS rotation about the optical axis.", ge=0)
+    axial: Length = Field(0.0, description="RMS displacement along the pipe axis.", ge=0)
+
+    @model_validator(mode="after")
+    def _order(self) -> Band:
+        if not 0 < self.frequencies[0] <= self.frequencies[1]:
+            raise ValueError("frequencies must be [low, high] with 0 < low <= high")
+        return self
+
+
+class Bumps(_Model):
+    """A crawler rolling over joints: a vertical jolt every `spacing` along s."""
+
+    spacing: Length = Field(gt=0, description="Distance between bumps along s.")
+    height: Length = Field(gt=0, description="Height of each jolt.")
+    length: Length = Field(0.02, gt=0, description="Length of pipe over which a jolt acts.")
+
+
+class Motion(_Model):
+    """How the probe travels: along the centreline with speed changes, offset, tilt and shake."""
+
+    start: Length = Field(0.0, description="Position along s of the first frame.", ge=0)
+    length: Length | None = Field(None, description="Distance travelled.", gt=0)
+    duration: Time | None = Field(None, description="Duration of the video.", gt=0)
+    speed: Speed = Field(description="Mean speed along the centreline.", gt=0)
+    speed_variation: float = Field(
+        0.0, description="Relative amplitude of speed changes (stop-and-go at 1).", ge=0, le=1
+    )
+    speed_period: Time = Field(2.0, description="Typical period of the speed changes.", gt=0)
+    offset: Length = Field(0.0, description="Mean distance of the camera from the axis.", ge=0)
+    offset_angle: Angle = Field(math.pi, description="θ toward which the camera is offset.")
+    drift: Length = Field(0.0, description="Amplitude of slow wandering of the offset.", ge=0)
+    drift_period: Time = Field(8.0, description="Typical period of that wandering.", gt=0)
+    tilt: Angle = Field(0.0, description="Angle between optical axis and centreline.", ge=0)
+    tilt_angle: Angle = Field(math.pi, description="θ toward which the optical axis tilts.")
+    roll: Angle = Field(0.0, description="Roll of the camera about its axis at the start.")
+    roll_drift: Angle = Field(0.0, description="Amplitude of slow roll changes.", ge=0)
+    shake: list[Band] = Field(default_factory=list, description="Shake and sway bands.")
+    bumps: Bumps | None = Field(None, description="Jolts of a crawler over joints.")
+
+    @model_validator(mode="after")
+    def _extent(self) -> Motion:
+        if (self.length is None) == (self.duration is None):
+            raise ValueError("give exactly one of 'length' or 'duration'")
+        return self
+
+    def travel(self) -> float:
+        return self.length if self.length is not None else self.speed * self.duration
+
+    def total_duration(self) -> float:
+        return self.duration if self.duration is not None else self.length / self.speed
+
+
+# --------------------------------------------------------------------------- rest
+
+
+class Environment(_Model):
+    """Light from outside the pipe."""
+
+    daylight: Radiance = Field(
+        0.0, description="Sky radiance at the open start of the pipe (a shaft opening).", ge=0
+    )
+    ambient: Radiance = Field(
+        0.0, description="Radiance of the surroundings seen through holes and open ends.", ge=0
+    )
+
+
+class Render(_Model):
+    """Rendering settings."""
+
+    spp: int = Field(16, description="Samples per pixel.", ge=1, le=4096)
+    max_depth: int = Field(3, description="Longest light path (3 = one interreflection).", ge=2)
+    frames: int | None = Field(None, description="Render only the first N frames.", ge=1)
+    depth: bool = Field(False, description="Write per-frame truth depth (distance along rays).")
+
+
+class Spec(_Model):
+    """A complete scene: pipe, wall, contents, defects, probe, motion, lights, rendering, seed."""
+
+    name: str = Field(description="Short name of the scene.", min_length=1)
+    description: str = Field("", description="One line saying what the scene is.")
+    seed: int = Field(0, description="Seed of every random choice.", ge=0)
+    pipe: Pipe = Field(description="Cross-section, centreline and ends.")
+    wall: Wall = Field(description="Wall material and atlas.")
+    deposits: list[Deposit] = Field(default_factory=list, description="Sediment, grease, scale.")
+    water: Water | None = Field(None, description="Standing water.")
+    leaves: Leaves | None = Field(None, description="Leaves on the bottom.")
+    defects: list[Defect] = Field(default_factory=list, description="Defects, by `type`.")
+    probe: Probe = Field(description="Camera, LEDs, mount and platform.")
+    motion: Motion = Field(description="The probe's travel.")
+    environment: Environment = Field(default_factory=Environment, description="Outside light.")
+    render: Render = Field(default_factory=Render, description="Rendering settings.")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Spec:
+        length = self.pipe.length()
+        m = self.motion
+        if m.start + m.travel() > length + 1e-9:
+            raise ValueError(
+                f"motion: start + travel ({(m.start + m.travel()) * 1e3:g} mm) runs past the pipe "
+                f"end ({length * 1e3:g} mm)"
+            )
+        # The camera must stay inside the pipe with its shake and offsets.
+        excursion = m.offset + m.drift + 3 * sum(b.translation for b in m.shake)
+        room = self.pipe.min_half_size() - self.probe.radius
+        if excursion > room:
+            raise ValueError(
+                f"motion: offset + drift + 3x shake ({excursion * 1e3:.3g} mm) leaves the probe "
+                f"(radius {self.probe.radius * 1e3:g} mm) outside the pipe "
+                f"(half size {self.pipe.min_half_size() * 1e3:g} mm)"
+            )
+        for i, d in enumerate(self.defects):
+            if d.s > length:
+                raise ValueError(f"defects[{i}]: s lies beyond the pipe end ({length * 1e3:g} mm)")
+        for i, d in enumerate(self.deposits):
+            if d.s_end > length + 1e-9:
+                raise ValueError(f"deposits[{i}]: s_end lies beyond the pipe end")
+        if self.environment.daylight > 0 and self.pipe.start != "open":
+            raise ValueError("environment.daylight needs an open pipe start")
+        if self.probe.platform == "crawler" and self.probe.mount != "axial":
+            raise ValueError("probe.platform: a crawler carries an 'axial' camera")
+        leds = self.probe.leds
+        if (
+            self.probe.camera.model == "EQUIRECTANGULAR"
+            and leds.pointing == "forward"
+            and leds.count
+        ):
+            raise ValueError("probe.leds: lights around a 360° camera point 'radial'")
+        return self
+
+    def spec_hash(self) -> str:
+        """Hash of the resolved spec: same hash, same dataset."""
+        blob = json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+# --------------------------------------------------------------------------- loading
+
+
+_UNION_TAGS = {"straight", "bend", "reducer", "hole", "slot", "crack", "pit", "corrosion", "dent"}
+_LEADING_PATH = re.compile(r"^([a-z_]+(?:\[\d+\])?(?:\.[a-z_]+(?:\[\d+\])?)*): (.*)$")
+
+
+def _field_path(loc: tuple[Any, ...]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif part in _UNION_TAGS or not part.isidentifier() or part in ("float", "int", "str"):
+            continue  # union tags and member types add nothing for the reader
+        else:
+            out += f".{part}" if out else part
+    return out
+
+
+def format_validation_error(source: str, err: ValidationError) -> str:
+    """One line naming the file, the field path and what was expected."""
+    messages: dict[str, list[str]] = {}
+    for e in err.errors():
+        msg = e["msg"].removeprefix("Value error, ")
+        if e["type"] == "extra_forbidden":
+            msg = "unknown key"
+        elif e["type"] == "missing":
+            msg = "required field is missing"
+        path = _field_path(tuple(e["loc"]))
+        # Model validators report "field: problem"; fold the field into the path.
+        m = _LEADING_PATH.match(msg)
+        if m:
+            path = f"{path}.{m.group(1)}" if path else m.group(1)
+            msg = m.group(2)
+        messages.setdefault(path or "(top level)", []).append(msg)
+    path, msgs = next(iter(messages.items()))
+    more = f" (and {len(messages) - 1} more problems)" if len(messages) > 1 else ""
+    return f"{source}: {path}: {', or '.join(dict.fromkeys(msgs))}{more}"
+
+
+def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
+    """Validate a spec dict; errors become a one-line SpecError."""
+    try:
+        return Spec.model_validate(data)
+    except ValidationError as err:
+        raise SpecError(format_validation_error(source, err)) from None
+
+
+def resolve_scene_path(scene: str | Path) -> Path:
+    """A preset name (``tiny``) or a path to a TOML file."""
+    path = Path(scene)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise SpecError(f"{path}: no such scene file")
+        return path
+    preset = SCENES_DIR / f"{scene}.toml"
+    if not preset.is_file():
+        names = ", ".join(p.stem for p in sorted(SCENES_DIR.glob("*.toml")))
+        raise SpecError(f"{scene}: not a scene file nor a preset (presets: {names})")
+    return preset
+
+
+def read_spec_dict(scene: str | Path) -> tuple[dict[str, Any], Path]:
+    path = resolve_scene_path(scene)
+    try:
+        return tomllib.loads(path.read_text()), path
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"{path}: not valid TOML: {exc}") from None
+
+
+def load_spec_source(scene: str | Path, **overrides: Any) -> tuple[Spec, dict[str, Any]]:
+    """Load and validate a scene (preset name or TOML path) with command-line overrides.
+
+    Returns the spec and the source dict it was validated from (units and all), which
+    is what a dataset's metadata.json records.
+    """
+    data, path = read_spec_dict(scene)
+    apply_overrides(data, **overrides)
+    return parse_spec(data, str(path)), data
+
+
+def load_spec(scene: str | Path, **overrides: Any) -> Spec:
+    return load_spec_source(scene, **overrides)[0]
+
+
+def apply_overrides(
+    data: dict[str, Any],
+    *,
+    frames: int | None = None,
+    resolution: tuple[int, int] | None = None,
+    spp: int | None = None,
+    seed: int | None = None,
+    depth: bool | None = None,
+) -> dict[str, Any]:
+    """Command-line overrides on a spec dict (before validation); returns the dict.
+
+    A new resolution keeps the lens: explicit COLMAP params are scaled with the image.
+    """
+    if frames is not None:
+        set_dotted(data, "render.frames", frames)
+    if spp is not None:
+        set_dotted(data, "render.spp", spp)
+    if seed is not None:
+        data["seed"] = seed
+    if depth is not None:
+        set_dotted(data, "render.depth", depth)
+    if resolution is not None:
+        cam = data.setdefault("probe", {}).setdefault("camera", {})
+        width, height = resolution
+        if cam.get("params"):
+            sx, sy = width / cam["width"], height / cam["height"]
+            p = list(cam["params"])
+            p[0], p[1], p[2], p[3] = p[0] * sx, p[1] * sy, p[2] * sx, p[3] * sy
+            cam["params"] = p
+        cam["width"], cam["height"] = width, height
+    return data
+
+
+def set_dotted(data: dict[str, Any], dotted: str, value: Any) -> None:
+    node = data
+    *parents, leaf = dotted.split(".")
+    for key in parents:
+        node = node.setdefault(key, {})
+    node[leaf] = value
+
+
+def list_presets() -> list[Spec]:
+    return [load_spec(p) for p in sorted(SCENES_DIR.glob("*.toml"))]

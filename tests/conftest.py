@@ -1,0 +1,25 @@
+"""Shared fixtures. Rendering tests use the real LLVM (or CUDA) Mitsuba variant."""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENES = ROOT / "scenes"
+
+
+@pytest.fixture(scope="session")
+def variant() -> str:
+    from sim.variant import select_variant
+
+    return select_variant()
+
+
+@pytest.fixture
+def tiny_dict() -> dict:
+    """The `tiny` preset as a plain dict, to be modified by a test."""
+    return copy.deepcopy(tomllib.loads((SCENES / "tiny.toml").read_text()))
