@@ -1,0 +1,150 @@
+"""The Mitsuba sensors implement COLMAP's camera models: agreement with pycolmap < 0.1 px."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pycolmap
+import pytest
+
+from sim.camera_models import CameraModel, project, unproject
+from sim.motion import so3_exp
+
+CAMERAS = [
+    CameraModel("PINHOLE", 320, 240, (300.0, 310.0, 161.3, 118.7)),
+    CameraModel(
+        "OPENCV_FISHEYE",
+        480,
+        480,
+        (150.0, 152.0, 241.0, 239.0, 0.02, -0.01, 0.003, -0.0005),
+        math.radians(100),
+    ),
+    CameraModel("EQUIRECTANGULAR", 512, 256, (512.0, 256.0)),
+]
+
+
+def colmap(cam: CameraModel) -> pycolmap.Camera:
+    return pycolmap.Camera(
+        model=cam.model, width=cam.width, height=cam.height, params=list(cam.params)
+    )
+
+
+def random_pose(rng: np.random.Generator) -> np.ndarray:
+    pose = np.eye(4)
+    pose[:3, :3] = so3_exp(rng.normal(size=3))
+    pose[:3, 3] = rng.normal(size=3)
+    return pose
+
+
+@pytest.mark.parametrize("cam", CAMERAS, ids=lambda c: c.model)
+def test_numpy_model_matches_pycolmap(cam):
+    rng = np.random.default_rng(1)
+    u, v = rng.uniform(0, cam.width, 5000), rng.uniform(0, cam.height, 5000)
+    x, y, z, valid = unproject(cam, u, v)
+    uv = colmap(cam).img_from_cam(np.stack([x, y, z], 1))
+    ok = np.isfinite(uv[:, 0]) & np.broadcast_to(valid, u.shape)
+    assert ok.mean() > 0.5
+    assert np.abs(uv[ok] - np.stack([u, v], 1)[ok]).max() < 1e-4
+    # And our own projection inverts our unprojection, also beyond pycolmap's 90°.
+    pu, pv = project(cam, x, y, z)
+    valid = np.broadcast_to(valid, u.shape)
+    assert np.abs(pu - u)[valid].max() < 1e-6 and np.abs(pv - v)[valid].max() < 1e-6
+
+
+def test_fisheye_extends_past_90_degrees():
+    f = 480 / 2 / math.radians(100)
+    cam = CameraModel("OPENCV_FISHEYE", 480, 480, (f, f, 240, 240, 0, 0, 0, 0), math.radians(100))
+    theta = math.radians(99)
+    u, v = project(cam, math.sin(theta), 0.0, math.cos(theta))
+    assert u == pytest.approx(240 + f * theta) and v == pytest.approx(240)
+    x, y, z, valid = unproject(cam, np.array([u]), np.array([v]))
+    assert valid[0] and z[0] == pytest.approx(math.cos(theta), abs=1e-9)
+
+
+@pytest.mark.parametrize("cam", CAMERAS, ids=lambda c: c.model)
+def test_mitsuba_sensor_rays_match_pycolmap(variant, cam):
+    import mitsuba as mi
+
+    from sim.sensors import register, set_pose
+
+    plugin = register(cam)
+    scene = mi.load_dict(
+        {
+            "type": "scene",
+            "sensor": {
+                "type": plugin,
+                "shutter_open": 0.0,
+                "shutter_close": 1.0,
+                "film": {"type": "hdrfilm", "width": cam.width, "height": cam.height},
+            },
+        }
+    )
+    params = mi.traverse(scene)
+    rng = np.random.default_rng(2)
+    pose = random_pose(rng)
+    set_pose(params, "sensor", pose, pose)
+    params.update()
+    n = 3000
+    u, v = rng.uniform(0, cam.width, n), rng.uniform(0, cam.height, n)
+    ray, weight = scene.sensors()[0].sample_ray(
+        mi.Float(0.5), mi.Float(0.5), mi.Point2f(u / cam.width, v / cam.height), mi.Point2f(0.5)
+    )
+    d_world = np.array(ray.d).reshape(3, -1).T
+    origin = np.array(ray.o).reshape(3, -1).T
+    d_cam = d_world @ pose[:3, :3]
+    uv = colmap(cam).img_from_cam(d_cam)
+    ok = np.isfinite(uv[:, 0]) & (np.array(weight).reshape(3, -1)[0] > 0)
+    assert ok.mean() > 0.5
+    err = np.hypot(uv[ok, 0] - u[ok], uv[ok, 1] - v[ok])
+    assert err.max() < 0.1
+    assert np.abs(origin - pose[:3, 3]).max() < 1e-6
+
+
+@pytest.mark.parametrize("cam", CAMERAS, ids=lambda c: c.model)
+def test_rendered_point_lands_where_pycolmap_projects_it(variant, cam):
+    """A small glowing sphere in front of the camera is imaged at its pycolmap projection."""
+    import mitsuba as mi
+
+    from sim.sensors import register, set_pose
+
+    rng = np.random.default_rng(3)
+    pose = random_pose(rng)
+    # A point well off axis, 1 m away, in a direction the camera sees.
+    off_axis = math.radians(15 if cam.model == "PINHOLE" else 40)
+    d = np.array([math.sin(off_axis) * 0.6, math.sin(off_axis) * 0.8, math.cos(off_axis)])
+    point_world = pose[:3, :3] @ d + pose[:3, 3]
+    radius = 1.5 * 1.0 / (cam.params[0] if cam.model != "EQUIRECTANGULAR" else cam.width / 6.28)
+    plugin = register(cam)
+    scene = mi.load_dict(
+        {
+            "type": "scene",
+            "integrator": {"type": "direct"},
+            "sensor": {
+                "type": plugin,
+                "shutter_open": 0.0,
+                "shutter_close": 1.0,
+                "film": {
+                    "type": "hdrfilm",
+                    "width": cam.width,
+                    "height": cam.height,
+                    "rfilter": {"type": "box"},
+                },
+                "sampler": {"type": "independent", "sample_count": 64},
+            },
+            "ball": {
+                "type": "sphere",
+                "center": point_world.tolist(),
+                "radius": radius,
+                "emitter": {"type": "area", "radiance": {"type": "rgb", "value": 1.0}},
+            },
+        }
+    )
+    params = mi.traverse(scene)
+    set_pose(params, "sensor", pose, pose)
+    params.update()
+    img = np.array(mi.render(scene, params, spp=64))[..., 0]
+    vv, uu = np.mgrid[0 : cam.height, 0 : cam.width] + 0.5
+    centroid = np.array([(img * uu).sum(), (img * vv).sum()]) / img.sum()
+    expected = colmap(cam).img_from_cam(d[None])[0]
+    assert np.hypot(*(centroid - expected)) < 0.1
