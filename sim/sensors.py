@@ -83,6 +83,10 @@ def register(camera: CameraModel) -> str:
                 callback.put(name, getattr(self, name), mi.ParamFlags.NonDifferentiable)
 
         def parameters_changed(self, keys=None):
+            # New poses arrive as literals; opaque values keep one compiled kernel for all
+            # frames instead of a recompile per frame.
+            for v in (self.t_open, self.t_close, self.q_open, self.q_close):
+                dr.make_opaque(v)
             super().parameters_changed(keys or [])
 
         def to_string(self):

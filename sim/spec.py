@@ -354,7 +354,10 @@ class Leds(_Model):
     ring_radius: Length = Field(0.002, description="Radius of the ring they sit on.", ge=0)
     intensity: Intensity = Field(0.02, description="Radiant intensity of each LED on axis.", ge=0)
     beam_angle: Angle = Field(
-        math.radians(120), description="Full cone angle of each beam.", gt=0, le=math.pi
+        math.radians(120),
+        description="Full cone angle of each beam; above 180 deg a lamp that shines all round.",
+        gt=0,
+        le=2 * math.pi + 1e-9,
     )
     pointing: Literal["forward", "radial"] = Field(
         "forward",
@@ -515,13 +518,6 @@ class Spec(_Model):
             raise ValueError("environment.daylight needs an open pipe start")
         if self.probe.platform == "crawler" and self.probe.mount != "axial":
             raise ValueError("probe.platform: a crawler carries an 'axial' camera")
-        leds = self.probe.leds
-        if (
-            self.probe.camera.model == "EQUIRECTANGULAR"
-            and leds.pointing == "forward"
-            and leds.count
-        ):
-            raise ValueError("probe.leds: lights around a 360° camera point 'radial'")
         return self
 
     def spec_hash(self) -> str:

@@ -50,9 +50,9 @@ def type_name(annotation: Any) -> str:
     origin, args = get_origin(annotation), get_args(annotation)
     if origin is typing.Annotated:
         kinds = [a for a in args[1:] if isinstance(a, QuantityKind)]
-        text = f"{kinds[0].kind} (e.g. `\"{kinds[0].example}\"`)" if kinds else type_name(args[0])
+        text = f'{kinds[0].kind} (e.g. `"{kinds[0].example}"`)' if kinds else type_name(args[0])
     elif origin is Literal:
-        text = " \\| ".join(f"`\"{a}\"`" for a in args)
+        text = " \\| ".join(f'`"{a}"`' for a in args)
     elif origin in (list, tuple):
         inner = ", ".join(type_name(a) for a in args if a is not Ellipsis)
         text = f"list of {inner}" if origin is list or Ellipsis in args else f"[{inner}]"

@@ -1,0 +1,114 @@
+"""Image formation after the renderer: vignetting, auto-exposure, sensor noise, sRGB, 8 bit.
+
+Pure NumPy. The renderer gives scene radiance L (W m⁻² sr⁻¹ per RGB channel). At base
+sensitivity `gain` the sensor's wells fill (signal 1) when L · shutter · gain = 1, so the
+electrons collected are L · shutter · gain · full_well. Auto-exposure multiplies that by
+a factor A: below 1 it acts as a shorter effective exposure (fewer electrons), above 1 as
+analogue gain (amplifying shot and read noise alike) — so the dark side of an
+un-centralised videoscope is noisy, as in the seeds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera_models import CameraModel
+
+LUMA = np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
+
+
+def vignetting_map(cam: CameraModel, strength: float) -> np.ndarray:
+    """Relative illumination (H, W): 1 at the centre, 1 - strength at the image edge.
+
+    The edge is the image circle for fisheyes, the half diagonal for pinholes; a 360°
+    camera is two back-to-back fisheyes, so it darkens toward its stitch line (±90°).
+    """
+    v, u = np.meshgrid(np.arange(cam.height) + 0.5, np.arange(cam.width) + 0.5, indexing="ij")
+    if cam.model == "EQUIRECTANGULAR":
+        lon = (u / cam.width - 0.5) * 2 * math.pi
+        lat = (v / cam.height - 0.5) * math.pi
+        # Angle from the nearer lens axis (front +z or back -z).
+        cos_axis = np.abs(np.cos(lat) * np.cos(lon))
+        rho = np.arccos(np.clip(cos_axis, 0, 1)) / (math.pi / 2)
+    else:
+        cx, cy = cam.params[2], cam.params[3]
+        r = np.hypot(u - cx, v - cy)
+        if cam.model == "OPENCV_FISHEYE" and cam.max_theta < math.pi:
+            edge = cam.params[0] * cam.max_theta
+        else:
+            edge = math.hypot(cam.width / 2, cam.height / 2)
+        rho = r / edge
+    return (1.0 - strength * np.clip(rho, 0, 1) ** 2).astype(np.float32)
+
+
+@dataclass
+class AutoExposure:
+    """Exposure control that moves toward the target mean signal with a time constant."""
+
+    target: float
+    time_constant: float
+    factor: float | None = None  # None until the first frame meters the scene
+
+    def update(self, signal_at_unit: np.ndarray, mask: np.ndarray, dt: float) -> float:
+        """Meter a frame (signal at factor 1) and return the factor to expose it with."""
+        wanted = metered_factor(signal_at_unit, mask, self.target)
+        if self.factor is None:
+            self.factor = wanted
+        else:
+            alpha = 1.0 - math.exp(-dt / self.time_constant)
+            self.factor = math.exp((1 - alpha) * math.log(self.factor) + alpha * math.log(wanted))
+        return self.factor
+
+
+def metered_factor(signal: np.ndarray, mask: np.ndarray, target: float) -> float:
+    """Factor A with mean(min(A · luminance, 1)) = target over the valid pixels."""
+    luma = (signal[mask] @ LUMA).astype(np.float64)
+    if luma.size == 0 or luma.max() <= 0:
+        return 1.0
+    lo, hi = 1e-6 / luma.max(), 1e6 / max(luma.mean(), 1e-30)
+    for _ in range(60):  # bisection in log space: the clipped mean is monotonic in A
+        mid = math.sqrt(lo * hi)
+        if np.minimum(mid * luma, 1.0).mean() < target:
+            lo = mid
+        else:
+            hi = mid
+    return math.sqrt(lo * hi)
+
+
+def expose(
+    radiance: np.ndarray,
+    *,
+    shutter: float,
+    gain: float,
+    factor: float,
+    vignetting: np.ndarray,
+    noise: bool,
+    full_well: float,
+    read_noise: float,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """Linear signal in [0, 1] from radiance (H, W, 3)."""
+    base = radiance * (shutter * gain) * vignetting[..., None]
+    electrons = base * (full_well * min(factor, 1.0))
+    if noise:
+        electrons = rng.poisson(np.maximum(electrons, 0.0)).astype(np.float32)
+        electrons += rng.normal(0.0, read_noise, electrons.shape).astype(np.float32)
+    return np.clip(electrons * (max(factor, 1.0) / full_well), 0.0, 1.0).astype(np.float32)
+
+
+def srgb_encode(linear: np.ndarray) -> np.ndarray:
+    """Linear [0, 1] → sRGB-encoded [0, 1]."""
+    x = np.clip(linear, 0.0, 1.0)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+
+
+def srgb_decode(encoded: np.ndarray) -> np.ndarray:
+    x = np.clip(encoded, 0.0, 1.0)
+    return np.where(x <= 0.04045, x / 12.92, np.power((x + 0.055) / 1.055, 2.4))
+
+
+def to_uint8(linear: np.ndarray) -> np.ndarray:
+    return np.round(srgb_encode(linear) * 255.0).astype(np.uint8)

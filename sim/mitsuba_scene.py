@@ -1,0 +1,216 @@
+"""The one module that turns a scene model into a Mitsuba scene, and renders frames of it.
+
+Per frame only parameters change (camera poses, LED poses, platform vertices), through
+`mi.traverse` + `params.update()`, so the render kernel compiles once. The box pixel
+filter and an explicit seed make a frame bitwise reproducible at any thread count.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .camera_models import pixel_rays
+from .materials import WallMaps
+from .scene import SceneModel, platform_mesh
+from .sensors import register, set_pose
+from .spec import Spec
+
+SAMPLER = "multijitter"  # at 4 spp about as clean as 16 spp of independent samples
+WATER_COLOUR_CLEAR = np.array([0.02, 0.025, 0.02])
+WATER_COLOUR_MUDDY = np.array([0.16, 0.12, 0.07])
+
+
+def _bitmap(data: np.ndarray) -> dict:
+    import mitsuba as mi
+
+    arr = np.ascontiguousarray(data, dtype=np.float32)
+    return {
+        "type": "bitmap",
+        "bitmap": mi.Bitmap(arr if arr.ndim == 3 else arr[..., None]),
+        "raw": True,  # maps are linear already
+        "wrap_mode": "repeat",  # u wraps around the pipe
+        "filter_type": "bilinear",
+    }
+
+
+def material_bsdf(maps: WallMaps) -> dict:
+    """Principled BSDF with the atlas maps, bump-mapped by the fine relief, two-sided."""
+    principled = {
+        "type": "principled",
+        "base_color": _bitmap(maps.albedo),
+        "roughness": _bitmap(maps.roughness),
+        "metallic": _bitmap(maps.metallic),
+        "specular": 0.5,
+    }
+    # Heights are metres and UVs span the wall in metres, so scale 1 is physical.
+    bump = {"type": "bumpmap", "arbitrary": _bitmap(maps.height), "scale": 1.0, "bsdf": principled}
+    return {"type": "twosided", "bsdf": bump}
+
+
+def water_bsdf(spec: Spec) -> dict:
+    t = spec.water.turbidity
+    colour = (1 - t) * WATER_COLOUR_CLEAR + t * WATER_COLOUR_MUDDY
+    return {
+        "type": "roughplastic",
+        "distribution": "ggx",
+        "alpha": 0.03,
+        "int_ior": 1.33,
+        "diffuse_reflectance": {"type": "rgb", "value": colour.tolist()},
+    }
+
+
+def _mesh(name: str, mesh, bsdf: dict):
+    import mitsuba as mi
+
+    props = mi.Properties()
+    props["bsdf"] = mi.load_dict(bsdf)
+    has_uv = mesh.uv is not None
+    out = mi.Mesh(
+        name,
+        len(mesh.vertices),
+        len(mesh.faces),
+        props=props,
+        has_vertex_normals=mesh.normals is not None,
+        has_vertex_texcoords=has_uv,
+    )
+    params = mi.traverse(out)
+    params["vertex_positions"] = mi.Float(mesh.vertices.astype(np.float32).ravel())
+    params["faces"] = mi.UInt32(mesh.faces.astype(np.uint32).ravel())
+    if mesh.normals is not None:
+        params["vertex_normals"] = mi.Float(mesh.normals.astype(np.float32).ravel())
+    if has_uv:
+        params["vertex_texcoords"] = mi.Float(mesh.uv.astype(np.float32).ravel())
+    params.update()
+    return out
+
+
+def _daylight(model: SceneModel) -> dict:
+    """An area light over the open start of the pipe (sky seen from inside a shaft)."""
+    import mitsuba as mi
+
+    cl = model.centreline
+    pts, tan, ups = cl.frames(np.array([0.0]))
+    w, h = cl.size(np.array([0.0]))[0]
+    right = np.cross(tan[0], ups[0])
+    # Mitsuba's rectangle spans [-1, 1]² in local xy and faces local +z: into the pipe.
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2] = right * w / 2, ups[0] * h / 2, tan[0]
+    m[:3, 3] = pts[0] - tan[0] * 1e-4 * max(w, h)
+    shape = "disk" if model.spec.pipe.section == "round" else "rectangle"
+    radiance = model.spec.environment.daylight
+    return {
+        "type": shape,
+        "to_world": mi.ScalarTransform4f(m.tolist()),
+        "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [radiance] * 3}},
+    }
+
+
+class MitsubaScene:
+    """A loaded Mitsuba scene of a scene model, with per-frame parameter updates."""
+
+    def __init__(self, model: SceneModel) -> None:
+        import mitsuba as mi
+
+        self.model = model
+        spec = model.spec
+        cam = model.camera
+        plugin = register(cam)
+        d: dict = {
+            "type": "scene",
+            "integrator": {"type": "path", "max_depth": spec.render.max_depth, "rr_depth": 64},
+            "sensor": {
+                "type": plugin,
+                "shutter_open": 0.0,
+                "shutter_close": 1.0,
+                "film": {
+                    "type": "hdrfilm",
+                    "width": cam.width,
+                    "height": cam.height,
+                    "rfilter": {"type": "box"},
+                    "pixel_format": "rgb",
+                },
+                "sampler": {"type": SAMPLER, "sample_count": spec.render.spp},
+            },
+        }
+        for surf in model.surfaces:
+            bsdf = water_bsdf(spec) if surf.kind == "water" else material_bsdf(surf.maps)
+            d[surf.name] = _mesh(surf.name, surf.mesh, bsdf)
+        leds = spec.probe.leds
+        colour = [c * leds.intensity for c in leds.colour]
+        cutoff = math.degrees(leds.beam_angle / 2)
+        for k in range(len(model.cam_from_leds)):
+            if leds.beam_angle > math.pi:  # a lamp shining all round
+                d[f"led{k}"] = {"type": "point", "intensity": {"type": "rgb", "value": colour}}
+                continue
+            d[f"led{k}"] = {
+                "type": "spot",
+                "intensity": {"type": "rgb", "value": colour},
+                "cutoff_angle": cutoff,
+                "beam_width": 0.0,  # LED-like: brightness falls linearly to the cone edge
+            }
+        if spec.environment.daylight > 0:
+            d["daylight"] = _daylight(model)
+        if spec.environment.ambient > 0:
+            amb = spec.environment.ambient
+            # Few paths reach the outside; a low weight keeps light samples on the LEDs.
+            d["ambient"] = {
+                "type": "constant",
+                "radiance": {"type": "rgb", "value": [amb] * 3},
+                "sampling_weight": 0.05,
+            }
+        self._platform = False
+        if spec.probe.platform != "none":
+            mesh = platform_mesh(spec, 0.0)
+            colour = {"pole": 0.35, "rope": 0.45, "crawler": 0.04}[spec.probe.platform]
+            bsdf = {
+                "type": "twosided",
+                "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [colour] * 3}},
+            }
+            d["platform"] = _mesh("platform", mesh, bsdf)
+            self._platform = True
+        self.scene = mi.load_dict(d)
+        self.params = mi.traverse(self.scene)
+
+    def set_frame(
+        self, pose_open: np.ndarray, pose_close: np.ndarray, pose_mid: np.ndarray, s_cam: float
+    ) -> None:
+        """Move camera, lights and platform to this frame's poses (world_from_cam)."""
+        import mitsuba as mi
+
+        set_pose(self.params, "sensor", pose_open, pose_close)
+        lamp = self.model.spec.probe.leds.beam_angle > math.pi
+        for k, cam_from_led in enumerate(self.model.cam_from_leds):
+            m = pose_mid @ cam_from_led
+            if lamp:
+                self.params[f"led{k}.position"] = mi.Point3f(*map(float, m[:3, 3]))
+            else:
+                self.params[f"led{k}.to_world"] = mi.AffineTransform4f(m.astype(np.float32))
+        if self._platform:
+            local = platform_mesh(self.model.spec, s_cam)
+            world = local.vertices @ pose_mid[:3, :3].T + pose_mid[:3, 3]
+            self.params["platform.vertex_positions"] = mi.Float(world.astype(np.float32).ravel())
+        self.params.update()
+
+    def render(self, seed: int) -> np.ndarray:
+        """Radiance image (H, W, 3), float32."""
+        import mitsuba as mi
+
+        img = mi.render(self.scene, self.params, seed=seed, spp=self.model.spec.render.spp)
+        return np.array(img, dtype=np.float32)
+
+    def depth(self, pose: np.ndarray) -> np.ndarray:
+        """Distance along each pixel-centre ray to the first surface (m); inf where none."""
+        import mitsuba as mi
+
+        dirs, valid = pixel_rays(self.model.camera)
+        d = dirs.reshape(-1, 3) @ pose[:3, :3].T
+        o = np.broadcast_to(pose[:3, 3], d.shape)
+        ray = mi.Ray3f(
+            mi.Point3f(*(o.T.astype(np.float32))), mi.Vector3f(*(d.T.astype(np.float32)))
+        )
+        si = self.scene.ray_intersect(ray)
+        t = np.array(si.t, dtype=np.float32).reshape(valid.shape)
+        t[~valid | ~np.isfinite(t)] = np.inf
+        return t

@@ -1,0 +1,234 @@
+"""Render a scene spec into a dataset folder, resumably and atomically.
+
+Frames are rendered into `<out>.partial/frames/` (lossless PNG plus the exposure each was
+taken with); an interrupted render started again with the same spec picks up where it
+stopped. When every frame is there the video is encoded, metadata.json is written last,
+and the partial folder is renamed onto `<out>`.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import platform
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .camera_models import pixel_rays
+from .dataset import write_observed_static, write_truth_static
+from .fileio import read_png, write_json, write_npy, write_png, write_text
+from .imaging import AutoExposure, expose, to_uint8, vignetting_map
+from .motion import check_clearance, frame_times
+from .scene import SceneModel, build_scene_model
+from .seeding import stream, stream_seed
+from .spec import Spec
+from .variant import select_variant
+from .video import write_video
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[int, int], None]
+
+
+class DatasetExistsError(FileExistsError):
+    """The output folder exists and --overwrite was not given."""
+
+
+@dataclass
+class RenderResult:
+    path: Path
+    frames: int
+    render_seconds: float
+    variant: str
+    spec_hash: str
+
+
+def versions() -> dict[str, str]:
+    import drjit as dr
+    import mitsuba as mi
+
+    def dist(name: str) -> str:
+        try:
+            return importlib_metadata.version(name)
+        except importlib_metadata.PackageNotFoundError:
+            return "unknown"
+
+    return {
+        "borebench": dist("borebench"),
+        "mitsuba": mi.__version__,
+        "drjit": dr.__version__,
+        "numpy": np.__version__,
+        "pycolmap": dist("pycolmap"),
+        "python": platform.python_version(),
+    }
+
+
+def check_output(out: Path, overwrite: bool) -> None:
+    """Refuse to replace an existing dataset unless asked to."""
+    if Path(out).exists() and not overwrite:
+        raise DatasetExistsError(f"{out}: already exists (use --overwrite to replace it)")
+
+
+def _prepare_partial(out: Path, spec_hash: str, overwrite: bool) -> Path:
+    check_output(out, overwrite)
+    partial = out.with_name(out.name + ".partial")
+    marker = partial / ".spec_hash"
+    if partial.exists() and (not marker.exists() or marker.read_text().strip() != spec_hash):
+        log.info("discarding %s: it belongs to another spec", partial)
+        shutil.rmtree(partial)
+    if partial.exists():
+        log.info("resuming %s", partial)
+    partial.mkdir(parents=True, exist_ok=True)
+    write_text(marker, spec_hash + "\n")
+    return partial
+
+
+class FrameRenderer:
+    """Renders frame k of a scene model into an 8-bit image, with exposure state."""
+
+    def __init__(self, model: SceneModel, times: np.ndarray) -> None:
+        from .mitsuba_scene import MitsubaScene
+
+        self.model = model
+        self.times = times
+        self.cam = model.spec.probe.camera
+        self.mitsuba = MitsubaScene(model)
+        _, self.valid = pixel_rays(model.camera)
+        strength = self.cam.vignetting
+        self.vignetting = vignetting_map(model.camera, strength)
+        self.ae = AutoExposure(self.cam.ae_target, self.cam.ae_time)
+
+    def poses(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t = self.times[k]
+        half = self.cam.shutter / 2 if self.cam.motion_blur else 0.0
+        p = self.model.trajectory.world_from_cam(np.array([t - half, t, t + half]))
+        return p[0], p[1], p[2]
+
+    def render(self, k: int) -> tuple[np.ndarray, float]:
+        spec = self.model.spec
+        p_open, p_mid, p_close = self.poses(k)
+        s_cam = float(self.model.trajectory.s(self.times[k]))
+        self.mitsuba.set_frame(p_open, p_close, p_mid, s_cam)
+        radiance = self.mitsuba.render(stream_seed(spec.seed, "render", k))
+        at_unit = radiance * (self.cam.shutter * self.cam.gain) * self.vignetting[..., None]
+        factor = 1.0
+        if self.cam.auto_exposure:
+            factor = self.ae.update(at_unit, self.valid, 1.0 / self.cam.frame_rate)
+        linear = expose(
+            radiance,
+            shutter=self.cam.shutter,
+            gain=self.cam.gain,
+            factor=factor,
+            vignetting=self.vignetting,
+            noise=self.cam.noise,
+            full_well=self.cam.full_well,
+            read_noise=self.cam.read_noise,
+            rng=stream(spec.seed, "noise", k),
+        )
+        image = to_uint8(linear)
+        image[~self.valid] = 0
+        return image, factor
+
+
+def render_dataset(
+    spec: Spec,
+    out: Path,
+    *,
+    source: dict[str, Any] | None = None,
+    overwrite: bool = False,
+    variant: str | None = None,
+    progress: Progress | None = None,
+) -> RenderResult:
+    """Render `spec` into the dataset folder `out` (see DESIGN.md for its layout)."""
+    out = Path(out)
+    spec_hash = spec.spec_hash()
+    partial = _prepare_partial(out, spec_hash, overwrite)
+    variant = select_variant(variant)
+    t0 = time.perf_counter()
+    model = build_scene_model(spec)
+    times = frame_times(spec)
+    check_clearance(spec, model.trajectory, times)
+    poses = model.trajectory.world_from_cam(times)
+    write_observed_static(partial, model)
+    write_truth_static(partial, model, times, poses)
+    setup_seconds = time.perf_counter() - t0
+
+    frames_dir = partial / "frames"
+    frames_dir.mkdir(exist_ok=True)
+    renderer = FrameRenderer(model, times)
+    factors = []
+    t1 = time.perf_counter()
+    rendered = 0
+    for k in range(len(times)):
+        png, ae_file = frames_dir / f"{k:06d}.png", frames_dir / f"{k:06d}.exposure"
+        if png.exists() and ae_file.exists():
+            factor = float(ae_file.read_text())
+            renderer.ae.factor = factor  # carry the exposure loop across a resume
+        else:
+            image, factor = renderer.render(k)
+            write_png(png, image)
+            write_text(ae_file, f"{factor!r}\n")
+            rendered += 1
+        if spec.render.depth and not (partial / "truth" / "depth" / f"{k:06d}.npy").exists():
+            depth = renderer.mitsuba.depth(poses[k])
+            write_npy(partial / "truth" / "depth" / f"{k:06d}.npy", depth)
+        factors.append(factor)
+        if progress:
+            progress(k + 1, len(times))
+    render_seconds = time.perf_counter() - t1
+
+    frame_paths = [frames_dir / f"{k:06d}.png" for k in range(len(times))]
+    n = write_video(
+        partial / "observed" / "video.mp4",
+        (read_png(p) for p in frame_paths),
+        spec.probe.camera.frame_rate,
+    )
+    write_json(partial / "truth" / "exposure.json", {"frame_factor": factors})
+    write_json(
+        partial / "metadata.json",
+        {
+            "name": spec.name,
+            "description": spec.description,
+            "seed": spec.seed,
+            "spec_hash": spec_hash,
+            "variant": variant,
+            "versions": versions(),
+            "frames": n,
+            "frame_rate_hz": spec.probe.camera.frame_rate,
+            "duration_s": n / spec.probe.camera.frame_rate,
+            "spec": source,
+            "resolved": json.loads(spec.model_dump_json()),
+            # Timings and date vary between runs; everything else is determined by the spec.
+            "timings": {
+                "setup_s": setup_seconds,
+                "render_s": render_seconds,
+                "frames_rendered_now": rendered,
+                "render_s_per_frame": render_seconds / max(rendered, 1),
+            },
+            "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        },
+    )
+    shutil.rmtree(frames_dir)
+    _publish(partial, out)
+    log.info("dataset %s: %d frames", out, n)
+    return RenderResult(out, n, render_seconds, variant, spec_hash)
+
+
+def _publish(partial: Path, out: Path) -> None:
+    """Move the finished partial folder onto `out`, replacing an old one only at the end."""
+    (partial / ".spec_hash").unlink()
+    old = None
+    if out.exists():
+        old = out.with_name(out.name + f".old-{int(time.time())}")
+        out.rename(old)
+    partial.rename(out)
+    if old is not None:
+        shutil.rmtree(old)
