@@ -79,20 +79,16 @@ def metered_factor(signal: np.ndarray, mask: np.ndarray, target: float) -> float
 
 
 def expose(
-    radiance: np.ndarray,
+    signal_at_unit: np.ndarray,
     *,
-    shutter: float,
-    gain: float,
     factor: float,
-    vignetting: np.ndarray,
     noise: bool,
     full_well: float,
     read_noise: float,
     rng: np.random.Generator,
 ) -> np.ndarray:
-    """Linear signal in [0, 1] from radiance (H, W, 3)."""
-    base = radiance * (shutter * gain) * vignetting[..., None]
-    electrons = base * (full_well * min(factor, 1.0))
+    """Linear signal in [0, 1] from the signal at factor 1 (L · shutter · gain · vignetting)."""
+    electrons = signal_at_unit * (full_well * min(factor, 1.0))
     if noise:
         electrons = rng.poisson(np.maximum(electrons, 0.0)).astype(np.float32)
         electrons += rng.normal(0.0, read_noise, electrons.shape).astype(np.float32)

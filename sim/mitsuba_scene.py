@@ -107,69 +107,96 @@ def _daylight(model: SceneModel) -> dict:
     }
 
 
-class MitsubaScene:
-    """A loaded Mitsuba scene of a scene model, with per-frame parameter updates."""
+def _sensor(model: SceneModel) -> dict:
+    cam = model.camera
+    return {
+        "type": register(cam),
+        "shutter_open": 0.0,
+        "shutter_close": 1.0,
+        "film": {
+            "type": "hdrfilm",
+            "width": cam.width,
+            "height": cam.height,
+            "rfilter": {"type": "box"},
+            "pixel_format": "rgb",
+        },
+        "sampler": {"type": SAMPLER, "sample_count": model.spec.render.spp},
+    }
 
-    def __init__(self, model: SceneModel) -> None:
+
+def _lights(model: SceneModel) -> dict:
+    """The probe's LEDs (spots) or lamps (points), daylight and the surroundings."""
+    spec = model.spec
+    leds = spec.probe.leds
+    colour = {"type": "rgb", "value": [c * leds.intensity for c in leds.colour]}
+    cutoff = math.degrees(leds.beam_angle / 2)
+    d: dict = {}
+    for k in range(len(model.cam_from_leds)):
+        if leds.beam_angle > math.pi:  # a lamp shining all round
+            d[f"led{k}"] = {"type": "point", "intensity": colour}
+        else:
+            # LED-like: brightness falls linearly from the axis to the cone edge.
+            d[f"led{k}"] = {
+                "type": "spot",
+                "intensity": colour,
+                "cutoff_angle": cutoff,
+                "beam_width": 0.0,
+            }
+    if spec.environment.daylight > 0:
+        d["daylight"] = _daylight(model)
+    if spec.environment.ambient > 0:
+        # Few paths reach the outside; a low weight keeps light samples on the LEDs.
+        d["ambient"] = {
+            "type": "constant",
+            "radiance": {"type": "rgb", "value": [spec.environment.ambient] * 3},
+            "sampling_weight": 0.05,
+        }
+    return d
+
+
+def _platform(model: SceneModel) -> dict:
+    spec = model.spec
+    if spec.probe.platform == "none":
+        return {}
+    grey = {"pole": 0.35, "rope": 0.45, "crawler": 0.04}[spec.probe.platform]
+    bsdf = {
+        "type": "twosided",
+        "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [grey] * 3}},
+    }
+    return {"platform": _mesh("platform", platform_mesh(spec, 0.0), bsdf)}
+
+
+def scene_dict(model: SceneModel) -> dict:
+    """The Mitsuba scene description of a scene model (poses are set per frame)."""
+    spec = model.spec
+    d: dict = {
+        "type": "scene",
+        "integrator": {"type": "path", "max_depth": spec.render.max_depth, "rr_depth": 64},
+        "sensor": _sensor(model),
+    }
+    for surf in model.surfaces:
+        bsdf = water_bsdf(spec) if surf.kind == "water" else material_bsdf(surf.maps)
+        d[surf.name] = _mesh(surf.name, surf.mesh, bsdf)
+    return d | _lights(model) | _platform(model)
+
+
+class MitsubaScene:
+    """A loaded Mitsuba scene of a scene model, with per-frame parameter updates.
+
+    `sensor` replaces our COLMAP sensor by another Mitsuba sensor description (the
+    throughput benchmark compares with the built-in perspective camera); its pose is
+    then set through its `to_world`.
+    """
+
+    def __init__(self, model: SceneModel, sensor: dict | None = None) -> None:
         import mitsuba as mi
 
         self.model = model
-        spec = model.spec
-        cam = model.camera
-        plugin = register(cam)
-        d: dict = {
-            "type": "scene",
-            "integrator": {"type": "path", "max_depth": spec.render.max_depth, "rr_depth": 64},
-            "sensor": {
-                "type": plugin,
-                "shutter_open": 0.0,
-                "shutter_close": 1.0,
-                "film": {
-                    "type": "hdrfilm",
-                    "width": cam.width,
-                    "height": cam.height,
-                    "rfilter": {"type": "box"},
-                    "pixel_format": "rgb",
-                },
-                "sampler": {"type": SAMPLER, "sample_count": spec.render.spp},
-            },
-        }
-        for surf in model.surfaces:
-            bsdf = water_bsdf(spec) if surf.kind == "water" else material_bsdf(surf.maps)
-            d[surf.name] = _mesh(surf.name, surf.mesh, bsdf)
-        leds = spec.probe.leds
-        colour = [c * leds.intensity for c in leds.colour]
-        cutoff = math.degrees(leds.beam_angle / 2)
-        for k in range(len(model.cam_from_leds)):
-            if leds.beam_angle > math.pi:  # a lamp shining all round
-                d[f"led{k}"] = {"type": "point", "intensity": {"type": "rgb", "value": colour}}
-                continue
-            d[f"led{k}"] = {
-                "type": "spot",
-                "intensity": {"type": "rgb", "value": colour},
-                "cutoff_angle": cutoff,
-                "beam_width": 0.0,  # LED-like: brightness falls linearly to the cone edge
-            }
-        if spec.environment.daylight > 0:
-            d["daylight"] = _daylight(model)
-        if spec.environment.ambient > 0:
-            amb = spec.environment.ambient
-            # Few paths reach the outside; a low weight keeps light samples on the LEDs.
-            d["ambient"] = {
-                "type": "constant",
-                "radiance": {"type": "rgb", "value": [amb] * 3},
-                "sampling_weight": 0.05,
-            }
-        self._platform = False
-        if spec.probe.platform != "none":
-            mesh = platform_mesh(spec, 0.0)
-            colour = {"pole": 0.35, "rope": 0.45, "crawler": 0.04}[spec.probe.platform]
-            bsdf = {
-                "type": "twosided",
-                "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [colour] * 3}},
-            }
-            d["platform"] = _mesh("platform", mesh, bsdf)
-            self._platform = True
+        d = scene_dict(model)
+        self._own_sensor = sensor is None
+        if sensor is not None:
+            d["sensor"] = sensor
+        self._platform = "platform" in d
         self.scene = mi.load_dict(d)
         self.params = mi.traverse(self.scene)
 
@@ -179,7 +206,11 @@ class MitsubaScene:
         """Move camera, lights and platform to this frame's poses (world_from_cam)."""
         import mitsuba as mi
 
-        set_pose(self.params, "sensor", pose_open, pose_close)
+        if self._own_sensor:
+            set_pose(self.params, "sensor", pose_open, pose_close)
+        else:  # Mitsuba's camera frame is OpenCV's with x and y flipped
+            m = pose_mid @ np.diag([-1.0, -1.0, 1.0, 1.0])
+            self.params["sensor.to_world"] = mi.AffineTransform4f(m.astype(np.float32))
         lamp = self.model.spec.probe.leds.beam_angle > math.pi
         for k, cam_from_led in enumerate(self.model.cam_from_leds):
             m = pose_mid @ cam_from_led

@@ -123,11 +123,8 @@ class FrameRenderer:
         if self.cam.auto_exposure:
             factor = self.ae.update(at_unit, self.valid, 1.0 / self.cam.frame_rate)
         linear = expose(
-            radiance,
-            shutter=self.cam.shutter,
-            gain=self.cam.gain,
+            at_unit,
             factor=factor,
-            vignetting=self.vignetting,
             noise=self.cam.noise,
             full_well=self.cam.full_well,
             read_noise=self.cam.read_noise,

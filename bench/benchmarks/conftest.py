@@ -1,0 +1,34 @@
+"""Benchmarks (pytest-benchmark). Run: python -m pytest bench/benchmarks --benchmark-enable
+
+A benchmark may name itself part of a ratio through `extra_info`: `ratio` (the ratio's
+name) and `role` ("numerator" or "denominator"). Ratios of the mean times of one run are
+added to the JSON report under "ratios" and printed at the end.
+"""
+
+from __future__ import annotations
+
+
+def ratios(benchmarks) -> dict[str, float]:
+    parts: dict[str, dict[str, float]] = {}
+    for b in benchmarks:
+        info = getattr(b, "extra_info", {}) or {}
+        if "ratio" in info and getattr(b, "stats", None):
+            parts.setdefault(info["ratio"], {})[info["role"]] = b.stats.mean
+    return {
+        name: p["numerator"] / p["denominator"]
+        for name, p in parts.items()
+        if {"numerator", "denominator"} <= set(p)
+    }
+
+
+def pytest_benchmark_update_json(config, benchmarks, output_json):
+    output_json["ratios"] = ratios(benchmarks)
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    session = getattr(config, "_benchmarksession", None)
+    found = ratios(session.benchmarks) if session is not None else {}
+    if found:
+        terminalreporter.section("benchmark ratios")
+        for name, value in found.items():
+            terminalreporter.write_line(f"{name}: {value:.3f}")

@@ -1,0 +1,74 @@
+"""Image formation: vignetting, auto-exposure, noise statistics, sRGB."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim.camera_models import CameraModel
+from sim.imaging import (
+    AutoExposure,
+    expose,
+    metered_factor,
+    srgb_decode,
+    srgb_encode,
+    to_uint8,
+    vignetting_map,
+)
+
+
+def test_vignetting_falls_to_its_strength_at_the_image_circle():
+    f = 100 / math.radians(60)
+    cam = CameraModel("OPENCV_FISHEYE", 200, 200, (f, f, 100, 100, 0, 0, 0, 0), math.radians(60))
+    v = vignetting_map(cam, 0.4)
+    assert v[100, 100] == pytest.approx(1.0, abs=1e-3)
+    assert v[100, 0] == pytest.approx(0.6, abs=0.01)  # the edge of the image circle
+    equirect = vignetting_map(CameraModel("EQUIRECTANGULAR", 64, 32, (64.0, 32.0)), 0.5)
+    # Darkest on the stitch line (longitude ±90°), brightest on the lens axes.
+    assert equirect[16, 16] == pytest.approx(0.5, abs=0.04) and equirect[16, 32] > 0.99
+
+
+def test_metering_hits_the_target_and_respects_saturation():
+    rng = np.random.default_rng(0)
+    signal = rng.uniform(0, 1, (64, 64, 3)).astype(np.float32) * 1e-3
+    signal[:8] = 10.0  # a saturated strip counts as 1, not 10 000
+    mask = np.ones((64, 64), bool)
+    a = metered_factor(signal, mask, 0.18)
+    luma = signal[mask] @ np.array([0.2126, 0.7152, 0.0722])
+    assert np.minimum(a * luma, 1).mean() == pytest.approx(0.18, rel=1e-3)
+
+
+def test_auto_exposure_moves_with_its_time_constant():
+    ae = AutoExposure(target=0.18, time_constant=1.0)
+    mask = np.ones((8, 8), bool)
+    dim = np.full((8, 8, 3), 0.018, np.float32)
+    assert ae.update(dim, mask, 0.1) == pytest.approx(10.0, rel=1e-3)  # starts converged
+    bright = dim * 10
+    factor = ae.update(bright, mask, 1.0)  # one time constant later: 63 % of the way (log)
+    assert math.log(factor) == pytest.approx(math.log(10) * math.exp(-1), rel=1e-3)
+
+
+def test_shot_noise_has_poisson_statistics():
+    rng = np.random.default_rng(1)
+    signal = np.full((200, 200, 3), 0.1, np.float32)
+    out = expose(signal, factor=1.0, noise=True, full_well=1000, read_noise=0.0, rng=rng)
+    electrons = out * 1000
+    assert electrons.mean() == pytest.approx(100, rel=0.01)
+    assert electrons.var() == pytest.approx(100, rel=0.05)
+    # Gain above 1 amplifies the same noise: relative noise grows by sqrt(factor).
+    dark = expose(signal / 16, factor=16.0, noise=True, full_well=1000, read_noise=0.0, rng=rng)
+    assert dark.mean() == pytest.approx(0.1, rel=0.02)
+    assert dark.std() / dark.mean() == pytest.approx(4 * out.std() / out.mean(), rel=0.1)
+
+
+def test_noise_switch_and_srgb():
+    signal = np.full((4, 4, 3), 0.25, np.float32)
+    clean = expose(
+        signal, factor=2.0, noise=False, full_well=1e4, read_noise=3, rng=np.random.default_rng(0)
+    )
+    assert np.allclose(clean, 0.5)
+    x = np.linspace(0, 1, 101)
+    assert np.allclose(srgb_decode(srgb_encode(x)), x, atol=1e-6)
+    assert to_uint8(np.array([0.0, 0.2176, 1.0])).tolist() == [0, 128, 255]
