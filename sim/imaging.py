@@ -20,11 +20,11 @@ from .camera_models import CameraModel
 LUMA = np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
 
 
-def vignetting_map(cam: CameraModel, strength: float) -> np.ndarray:
-    """Relative illumination (H, W): 1 at the centre, 1 - strength at the image edge.
+def field_radius(cam: CameraModel) -> np.ndarray:
+    """Distance of each pixel from the optical centre, 0 there and 1 at the image edge.
 
     The edge is the image circle for fisheyes, the half diagonal for pinholes; a 360°
-    camera is two back-to-back fisheyes, so it darkens toward its stitch line (±90°).
+    camera is two back-to-back fisheyes, so its "edge" is the stitch line at ±90°.
     """
     v, u = np.meshgrid(np.arange(cam.height) + 0.5, np.arange(cam.width) + 0.5, indexing="ij")
     if cam.model == "EQUIRECTANGULAR":
@@ -32,16 +32,26 @@ def vignetting_map(cam: CameraModel, strength: float) -> np.ndarray:
         lat = (v / cam.height - 0.5) * math.pi
         # Angle from the nearer lens axis (front +z or back -z).
         cos_axis = np.abs(np.cos(lat) * np.cos(lon))
-        rho = np.arccos(np.clip(cos_axis, 0, 1)) / (math.pi / 2)
+        return np.arccos(np.clip(cos_axis, 0, 1)) / (math.pi / 2)
+    cx, cy = cam.params[2], cam.params[3]
+    r = np.hypot(u - cx, v - cy)
+    if cam.model == "OPENCV_FISHEYE" and cam.max_theta < math.pi:
+        edge = cam.params[0] * cam.max_theta
     else:
-        cx, cy = cam.params[2], cam.params[3]
-        r = np.hypot(u - cx, v - cy)
-        if cam.model == "OPENCV_FISHEYE" and cam.max_theta < math.pi:
-            edge = cam.params[0] * cam.max_theta
-        else:
-            edge = math.hypot(cam.width / 2, cam.height / 2)
-        rho = r / edge
-    return (1.0 - strength * np.clip(rho, 0, 1) ** 2).astype(np.float32)
+        edge = math.hypot(cam.width / 2, cam.height / 2)
+    return np.clip(r / edge, 0, 1)
+
+
+def vignetting_map(cam: CameraModel, strength: float) -> np.ndarray:
+    """Relative illumination (H, W): 1 at the centre, 1 - strength at the image edge."""
+    return (1.0 - strength * field_radius(cam) ** 2).astype(np.float32)
+
+
+def metering_weights(cam: CameraModel) -> np.ndarray:
+    """Centre-weighted metering, as videoscopes do; a 360° camera meters evenly."""
+    if cam.model == "EQUIRECTANGULAR":
+        return np.ones((cam.height, cam.width), np.float32)
+    return (1.0 - 0.9 * field_radius(cam) ** 2).astype(np.float32)
 
 
 @dataclass
@@ -52,9 +62,9 @@ class AutoExposure:
     time_constant: float
     factor: float | None = None  # None until the first frame meters the scene
 
-    def update(self, signal_at_unit: np.ndarray, mask: np.ndarray, dt: float) -> float:
+    def update(self, signal_at_unit: np.ndarray, weights: np.ndarray, dt: float) -> float:
         """Meter a frame (signal at factor 1) and return the factor to expose it with."""
-        wanted = metered_factor(signal_at_unit, mask, self.target)
+        wanted = metered_factor(signal_at_unit, weights, self.target)
         if self.factor is None:
             self.factor = wanted
         else:
@@ -63,15 +73,21 @@ class AutoExposure:
         return self.factor
 
 
-def metered_factor(signal: np.ndarray, mask: np.ndarray, target: float) -> float:
-    """Factor A with mean(min(A · luminance, 1)) = target over the valid pixels."""
-    luma = (signal[mask] @ LUMA).astype(np.float64)
+def metered_factor(signal: np.ndarray, weights: np.ndarray, target: float) -> float:
+    """Factor A whose weighted mean of min(A · luminance, 1) is the target.
+
+    `weights` (H, W) is the metering pattern; zero outside the image.
+    """
+    keep = weights > 0
+    luma = (signal[keep] @ LUMA).astype(np.float64)
+    w = weights[keep].astype(np.float64)
     if luma.size == 0 or luma.max() <= 0:
         return 1.0
+    w /= w.sum()
     lo, hi = 1e-6 / luma.max(), 1e6 / max(luma.mean(), 1e-30)
     for _ in range(60):  # bisection in log space: the clipped mean is monotonic in A
         mid = math.sqrt(lo * hi)
-        if np.minimum(mid * luma, 1.0).mean() < target:
+        if np.minimum(mid * luma, 1.0) @ w < target:
             lo = mid
         else:
             hi = mid

@@ -25,7 +25,7 @@ import numpy as np
 from .camera_models import pixel_rays
 from .dataset import write_observed_static, write_truth_static
 from .fileio import read_png, write_json, write_npy, write_png, write_text
-from .imaging import AutoExposure, expose, to_uint8, vignetting_map
+from .imaging import AutoExposure, expose, metering_weights, to_uint8, vignetting_map
 from .motion import check_clearance, frame_times
 from .scene import SceneModel, build_scene_model
 from .seeding import stream, stream_seed
@@ -102,8 +102,8 @@ class FrameRenderer:
         self.cam = model.spec.probe.camera
         self.mitsuba = MitsubaScene(model)
         _, self.valid = pixel_rays(model.camera)
-        strength = self.cam.vignetting
-        self.vignetting = vignetting_map(model.camera, strength)
+        self.vignetting = vignetting_map(model.camera, self.cam.vignetting)
+        self.metering = metering_weights(model.camera) * self.valid
         self.ae = AutoExposure(self.cam.ae_target, self.cam.ae_time)
 
     def poses(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -121,7 +121,7 @@ class FrameRenderer:
         at_unit = radiance * (self.cam.shutter * self.cam.gain) * self.vignetting[..., None]
         factor = 1.0
         if self.cam.auto_exposure:
-            factor = self.ae.update(at_unit, self.valid, 1.0 / self.cam.frame_rate)
+            factor = self.ae.update(at_unit, self.metering, 1.0 / self.cam.frame_rate)
         linear = expose(
             at_unit,
             factor=factor,

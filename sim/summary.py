@@ -26,17 +26,41 @@ def scene_line(spec: Spec) -> str:
 
 
 def _size(path: Path) -> int:
+    if path.is_file():
+        return path.stat().st_size
     return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
 
 
+def _human(n: int) -> str:
+    for unit, scale in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= scale:
+            return f"{n / scale:.1f} {unit}"
+    return f"{n} B"
+
+
+WHAT = {
+    "video.mp4": "H.264 video of the probe camera",
+    "camera.json": "nominal calibration (COLMAP camera model)",
+    "inspection.json": "nominal pipe shape and size, frame rate, probe",
+    "trajectory.tum": "world_from_cam of every frame",
+    "model": "the true cameras and poses as a COLMAP model",
+    "surface.ply": "inner wall mesh with defects, metres",
+    "water.ply": "water surface",
+    "atlas.png": "wall albedo in (s, θ)",
+    "atlas.json": "the atlas pixel mapping",
+    "centreline.json": "centreline samples with the θ = 0 direction",
+    "defects.json": "defects, deposits, water, leaves",
+    "exposure.json": "auto-exposure factor of every frame",
+    "depth": "per-frame distance along each pixel ray",
+}
+
+
 def dataset_lines(root: Path) -> list[str]:
-    """What a dataset holds: each top-level file or folder with its size."""
+    """What a dataset holds: each file or folder of observed/ and truth/ with its size."""
     meta = json.loads((root / "metadata.json").read_text())
     lines = [f"scene {meta['name']}, seed {meta['seed']}, {meta['duration_s']:.2f} s of video"]
     for part in ("observed", "truth"):
         for entry in sorted((root / part).iterdir()):
-            size = _size(entry) if entry.is_dir() else entry.stat().st_size
-            kind = "/" if entry.is_dir() else ""
-            lines.append(f"{part}/{entry.name}{kind:<2} {size / 1e6:9.2f} MB")
-    lines.append(f"metadata.json   {(root / 'metadata.json').stat().st_size / 1e3:9.1f} kB")
+            name = f"{part}/{entry.name}" + ("/" if entry.is_dir() else "")
+            lines.append(f"{name:<26} {_human(_size(entry)):>9}  {WHAT.get(entry.name, '')}")
     return lines

@@ -34,15 +34,21 @@ def test_metering_hits_the_target_and_respects_saturation():
     rng = np.random.default_rng(0)
     signal = rng.uniform(0, 1, (64, 64, 3)).astype(np.float32) * 1e-3
     signal[:8] = 10.0  # a saturated strip counts as 1, not 10 000
-    mask = np.ones((64, 64), bool)
+    mask = np.ones((64, 64), np.float32)
     a = metered_factor(signal, mask, 0.18)
-    luma = signal[mask] @ np.array([0.2126, 0.7152, 0.0722])
+    luma = signal.reshape(-1, 3) @ np.array([0.2126, 0.7152, 0.0722])
     assert np.minimum(a * luma, 1).mean() == pytest.approx(0.18, rel=1e-3)
+    # Centre-weighted: a bright centre lowers the factor more than a bright border.
+    weights = 1.0 - np.hypot(*np.mgrid[-1:1:64j, -1:1:64j]) ** 2 / 2
+    centre, border = np.full_like(signal, 0.01), np.full_like(signal, 0.01)
+    centre[24:40, 24:40] = 0.2
+    border[:8] = 0.2
+    assert metered_factor(centre, weights, 0.18) < metered_factor(border, weights, 0.18)
 
 
 def test_auto_exposure_moves_with_its_time_constant():
     ae = AutoExposure(target=0.18, time_constant=1.0)
-    mask = np.ones((8, 8), bool)
+    mask = np.ones((8, 8), np.float32)
     dim = np.full((8, 8, 3), 0.018, np.float32)
     assert ae.update(dim, mask, 0.1) == pytest.approx(10.0, rel=1e-3)  # starts converged
     bright = dim * 10
