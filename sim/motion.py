@@ -32,6 +32,7 @@ def band_noise(
 
 
 def eval_noise(components: tuple[np.ndarray, np.ndarray, np.ndarray], t: np.ndarray):
+    """Sum of the sinusoids at times t."""
     freq, phase, amp = components
     t = np.asarray(t, dtype=np.float64)
     return np.sin(2 * math.pi * t[..., None] * freq + phase) @ amp
@@ -158,13 +159,21 @@ def _speed_profile(spec: Spec, rng: np.random.Generator) -> tuple[np.ndarray, np
     return t, m.start + dist
 
 
+def _bounded(rng: np.random.Generator, m, dims: int) -> list:
+    """Slow wandering whose largest excursion over the video is exactly 1 (an amplitude)."""
+    comps = [band_noise(rng, 0.5 / m.drift_period, 2.0 / m.drift_period) for _ in range(dims)]
+    t = np.linspace(0.0, m.total_duration(), max(2, int(m.total_duration() * 100)) + 1)
+    peak = np.linalg.norm(np.stack([eval_noise(c, t) for c in comps], -1), axis=-1).max()
+    return [(f, p, a / peak) for f, p, a in comps]
+
+
 def make_trajectory(spec: Spec, cl: Centreline) -> Trajectory:
     rng = stream(spec.seed, "motion")
     m = spec.motion
     table = _speed_profile(spec, rng)
     noise: dict[str, list] = {
-        "drift": [band_noise(rng, 0.5 / m.drift_period, 2.0 / m.drift_period) for _ in range(2)],
-        "roll": [band_noise(rng, 0.5 / m.drift_period, 2.0 / m.drift_period)],
+        "drift": _bounded(rng, m, 2),
+        "roll": _bounded(rng, m, 1),
     }
     for name in ("shake_x", "shake_y", "axial", "rot_x", "rot_y", "rot_z"):
         noise[name] = [band_noise(rng, *b.frequencies) for b in m.shake]

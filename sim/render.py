@@ -23,10 +23,11 @@ from typing import Any
 import numpy as np
 
 from .camera_models import pixel_rays
+from .centreline import build_centreline
 from .dataset import write_observed_static, write_truth_static
 from .fileio import read_png, write_json, write_npy, write_png, write_text
 from .imaging import AutoExposure, expose, metering_weights, to_uint8, vignetting_map
-from .motion import check_clearance, frame_times
+from .motion import check_clearance, frame_times, make_trajectory
 from .scene import SceneModel, build_scene_model
 from .seeding import stream, stream_seed
 from .spec import Spec
@@ -150,9 +151,10 @@ def render_dataset(
     partial = _prepare_partial(out, spec_hash, overwrite)
     variant = select_variant(variant)
     t0 = time.perf_counter()
-    model = build_scene_model(spec)
     times = frame_times(spec)
-    check_clearance(spec, model.trajectory, times)
+    # Refuse an impossible path before spending time on textures.
+    check_clearance(spec, make_trajectory(spec, build_centreline(spec.pipe)), times)
+    model = build_scene_model(spec)
     poses = model.trajectory.world_from_cam(times)
     write_observed_static(partial, model)
     write_truth_static(partial, model, times, poses)

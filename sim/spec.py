@@ -428,12 +428,14 @@ class Motion(_Model):
     speed_period: Time = Field(2.0, description="Typical period of the speed changes.", gt=0)
     offset: Length = Field(0.0, description="Mean distance of the camera from the axis.", ge=0)
     offset_angle: Angle = Field(math.pi, description="θ toward which the camera is offset.")
-    drift: Length = Field(0.0, description="Amplitude of slow wandering of the offset.", ge=0)
+    drift: Length = Field(
+        0.0, description="Largest excursion of slow wandering from the offset.", ge=0
+    )
     drift_period: Time = Field(8.0, description="Typical period of that wandering.", gt=0)
     tilt: Angle = Field(0.0, description="Angle between optical axis and centreline.", ge=0)
     tilt_angle: Angle = Field(math.pi, description="θ toward which the optical axis tilts.")
     roll: Angle = Field(0.0, description="Roll of the camera about its axis at the start.")
-    roll_drift: Angle = Field(0.0, description="Amplitude of slow roll changes.", ge=0)
+    roll_drift: Angle = Field(0.0, description="Largest slow change of roll.", ge=0)
     shake: list[Band] = Field(default_factory=list, description="Shake and sway bands.")
     bumps: Bumps | None = Field(None, description="Jolts of a crawler over joints.")
 
