@@ -1,0 +1,1 @@
+"""Reconstruct-and-unwrap pipelines. They read only what a real camera gives (observed/)."""

@@ -1,0 +1,1 @@
+"""Metrics as pure functions: trajectories, surfaces, panoramas. No file I/O here."""

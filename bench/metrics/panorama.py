@@ -1,0 +1,161 @@
+"""Panorama fidelity: register a panorama to the truth atlas, then measure what is left.
+
+Both images are in (s, θ) (DESIGN.md); the pipeline cannot know the truth's origin, so a
+global shift in s and θ is free. Images are compared after local contrast normalisation
+(subtract a local mean, divide by a local deviation) because the atlas is albedo and the
+panorama is lit by LEDs. The residual displacement field comes from block matching
+patches on a grid (normalised cross-correlation with a sub-pixel peak), with the median
+displacement — the best global shift — removed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+def grey(image: np.ndarray) -> np.ndarray:
+    img = image[..., :3].astype(np.float32) / 255.0
+    return img @ np.array([0.2126, 0.7152, 0.0722], np.float32)
+
+
+def normalise_local(g: np.ndarray, sigma: float, mask: np.ndarray | None = None) -> np.ndarray:
+    """(g - local mean) / local deviation, over a Gaussian window of `sigma` pixels."""
+    w = np.ones_like(g) if mask is None else mask.astype(np.float32)
+    blur = lambda x: cv2.GaussianBlur(x, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)  # noqa: E731
+    norm = np.maximum(blur(w), 1e-6)
+    mean = blur(g * w) / norm
+    var = blur(((g - mean) ** 2) * w) / norm
+    out = (g - mean) / np.sqrt(var + 1e-4)
+    return (out * w).astype(np.float32)
+
+
+def resample_to(atlas: np.ndarray, atlas_px_per_m: float, px_per_m: float, width_px: int):
+    """An atlas at another pixel pitch along s and another column count around."""
+    rows = int(round(atlas.shape[0] * px_per_m / atlas_px_per_m))
+    interp = cv2.INTER_AREA if px_per_m < atlas_px_per_m else cv2.INTER_LINEAR
+    return cv2.resize(atlas, (width_px, rows), interpolation=interp)
+
+
+def _wrap_columns(img: np.ndarray, extra: int) -> np.ndarray:
+    return np.concatenate([img, img[:, :extra]], axis=1)
+
+
+def global_shift(pano: np.ndarray, atlas: np.ndarray, factor: int = 4) -> tuple[int, int, float]:
+    """Atlas (row, column) where the panorama's pixel (0, 0) lands, and the peak NCC.
+
+    Coarse search over every s shift and every θ shift (columns wrap around the pipe),
+    then refinement at full resolution. Inputs are normalised images of equal width.
+    """
+    small = lambda x: cv2.resize(  # noqa: E731
+        x,
+        (max(1, x.shape[1] // factor), max(1, x.shape[0] // factor)),
+        interpolation=cv2.INTER_AREA,
+    )
+    p, a = small(pano), small(atlas)
+    if p.shape[0] > a.shape[0]:
+        raise ValueError("the panorama is longer than the atlas")
+    search = _wrap_columns(a, p.shape[1] - 1)
+    score = cv2.matchTemplate(search, p, cv2.TM_CCORR_NORMED)
+    r, c = np.unravel_index(int(np.argmax(score)), score.shape)
+    # Refine around the coarse peak at full resolution.
+    r0, c0 = r * factor, c * factor
+    pad = 2 * factor
+    lo = max(0, r0 - pad)
+    hi = min(atlas.shape[0], r0 + pano.shape[0] + pad)
+    search = _wrap_columns(atlas, pano.shape[1] + 2 * pad)
+    search = np.roll(search, -(c0 - pad), axis=1)[lo:hi, : pano.shape[1] + 2 * pad]
+    fine = cv2.matchTemplate(search, pano, cv2.TM_CCORR_NORMED)
+    fr, fc = np.unravel_index(int(np.argmax(fine)), fine.shape)
+    return int(lo + fr), int((c0 - pad + fc) % atlas.shape[1]), float(fine.max())
+
+
+def aligned_atlas(atlas: np.ndarray, shift: tuple[int, int], shape: tuple[int, int]) -> np.ndarray:
+    """The part of the atlas under the panorama after the shift (columns wrap)."""
+    r, c = shift
+    rows = atlas[r : r + shape[0]]
+    if len(rows) < shape[0]:
+        rows = np.concatenate(
+            [rows, np.zeros((shape[0] - len(rows),) + rows.shape[1:], rows.dtype)]
+        )
+    return np.roll(rows, -c, axis=1)
+
+
+def placed_on_atlas(pano: np.ndarray, shift: tuple[int, int], shape: tuple[int, int]):
+    """The panorama image laid on the atlas grid at the shift (the inverse of
+    `aligned_atlas`); atlas pixels it does not reach are zero."""
+    r, c = shift
+    out = np.zeros(tuple(shape[:2]) + pano.shape[2:], pano.dtype)
+    lo, hi = max(r, 0), min(r + pano.shape[0], shape[0])
+    if hi > lo:
+        out[lo:hi] = pano[lo - r : hi - r]
+    return np.roll(out, c, axis=1)
+
+
+@dataclass
+class Displacements:
+    rows: np.ndarray  # patch centre rows (panorama px)
+    cols: np.ndarray
+    d_row: np.ndarray  # displacement along s (px), best global shift removed
+    d_col: np.ndarray  # displacement around (px)
+    peak: np.ndarray  # NCC of the match
+
+
+def _subpixel(score: np.ndarray, r: int, c: int) -> tuple[float, float]:
+    def vertex(m, z, p):
+        den = m - 2 * z + p
+        return 0.0 if abs(den) < 1e-12 else 0.5 * (m - p) / den
+
+    dr = vertex(score[r - 1, c], score[r, c], score[r + 1, c]) if 0 < r < score.shape[0] - 1 else 0
+    dc = vertex(score[r, c - 1], score[r, c], score[r, c + 1]) if 0 < c < score.shape[1] - 1 else 0
+    return r + dr, c + dc
+
+
+def patch_displacements(
+    pano: np.ndarray,
+    mask: np.ndarray,
+    atlas: np.ndarray,
+    patch: int = 48,
+    stride: int = 32,
+    search: int = 10,
+    min_peak: float = 0.5,
+) -> Displacements:
+    """Block-match patches of the panorama in the aligned atlas (both normalised)."""
+    out = {k: [] for k in ("rows", "cols", "d_row", "d_col", "peak")}
+    h, w = pano.shape
+    half = patch // 2
+    padded = cv2.copyMakeBorder(
+        atlas, search, search, search + half, search + half, cv2.BORDER_WRAP
+    )
+    for r in range(half, h - half, stride):
+        for c in range(half, w - half + 1, stride):
+            sl = (slice(r - half, r + half), slice(c - half, c + half))
+            if mask[sl].mean() < 0.95 or pano[sl].std() < 0.3:
+                continue
+            region = padded[r - half : r + half + 2 * search, c : c + patch + 2 * search]
+            score = cv2.matchTemplate(region, pano[sl], cv2.TM_CCOEFF_NORMED)
+            pr, pc = np.unravel_index(int(np.argmax(score)), score.shape)
+            if score[pr, pc] < min_peak:
+                continue
+            sr, sc = _subpixel(score, pr, pc)
+            out["rows"].append(r)
+            out["cols"].append(c)
+            out["d_row"].append(sr - search)
+            out["d_col"].append(sc - search)
+            out["peak"].append(float(score[pr, pc]))
+    arr = {k: np.array(v, dtype=np.float64) for k, v in out.items()}
+    if len(arr["d_row"]):
+        arr["d_row"] -= np.median(arr["d_row"])
+        arr["d_col"] -= np.median(arr["d_col"])
+    return Displacements(**arr)
+
+
+def ncc(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
+    """Zero-mean normalised cross-correlation of two images over a mask."""
+    x, y = a[mask].astype(np.float64), b[mask].astype(np.float64)
+    if len(x) < 2:
+        return float("nan")
+    x, y = x - x.mean(), y - y.mean()
+    return float((x @ y) / max(np.sqrt((x @ x) * (y @ y)), 1e-12))

@@ -1,0 +1,72 @@
+"""Surface metrics: distances between point sets and meshes, coverage, F-score, areas.
+
+Accuracy is reconstruction → truth, completeness is truth → reconstruction (Tanks and
+Temples); precision, recall and F-score count distances within a tolerance τ.
+Open3D's RaycastingScene gives point-to-mesh distances (unsigned: its sign is unreliable
+inside an open pipe).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def point_to_mesh(points: np.ndarray, vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Unsigned distance of each point to a triangle mesh."""
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(
+        o3d.core.Tensor(np.asarray(vertices, np.float32)),
+        o3d.core.Tensor(np.asarray(triangles, np.uint32)),
+    )
+    query = o3d.core.Tensor(np.asarray(points, np.float32))
+    return scene.compute_distance(query).numpy().astype(np.float64)
+
+
+def sample_mesh(vertices: np.ndarray, triangles: np.ndarray, spacing: float, seed: int = 0):
+    """Points spread uniformly over a mesh, about one per spacing² (area-weighted)."""
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    areas = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    n = int(min(5e6, max(1, areas.sum() / spacing**2)))
+    rng = np.random.default_rng(seed)
+    tri = rng.choice(len(areas), n, p=areas / areas.sum())
+    u, v = rng.random(n), rng.random(n)
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    return a[tri] + u[:, None] * (b - a)[tri] + v[:, None] * (c - a)[tri]
+
+
+def mesh_area(vertices: np.ndarray, triangles: np.ndarray) -> float:
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    return float(0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1).sum())
+
+
+def distance_stats(d: np.ndarray) -> dict[str, float]:
+    """Mean, median, sigma, 95th percentile, max and min of distances (GOM reports four)."""
+    if len(d) == 0:
+        return {}
+    return {
+        "mean": float(d.mean()),
+        "median": float(np.median(d)),
+        "sigma": float(d.std()),
+        "p95": float(np.percentile(d, 95)),
+        "max": float(d.max()),
+        "min": float(d.min()),
+    }
+
+
+def fscore(accuracy_d: np.ndarray, completeness_d: np.ndarray, tau: float) -> dict[str, float]:
+    """Precision, recall and F-score at tolerance τ."""
+    p = float((accuracy_d < tau).mean()) if len(accuracy_d) else 0.0
+    r = float((completeness_d < tau).mean()) if len(completeness_d) else 0.0
+    f = 2 * p * r / (p + r) if p + r > 0 else 0.0
+    return {"precision": p, "recall": r, "fscore": f}
+
+
+def wall_area(s: np.ndarray, perimeters: np.ndarray, s0: float, s1: float) -> float:
+    """∫ perimeter ds over [s0, s1] from sampled perimeters (a pipe wall's area)."""
+    grid = np.linspace(s0, s1, max(2, int(math.ceil((s1 - s0) / 1e-3)) + 1))
+    return float(np.trapezoid(np.interp(grid, s, perimeters), grid))

@@ -1,0 +1,121 @@
+"""Reading a dataset's truth/ (and identifying the dataset a run was made from)."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+class ScoreError(ValueError):
+    """Something a user gave `borebench score` that cannot be scored; one line."""
+
+
+def _json(path: Path, what: str):
+    if not path.is_file():
+        raise ScoreError(f"{path}: missing (expected {what})")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ScoreError(f"{path}: not valid JSON ({exc}); expected {what}") from None
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices of unit quaternions (x, y, z, w), shape (N, 3, 3)."""
+    x, y, z, w = np.asarray(q, float).T
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=1,
+    )
+
+
+def read_tum(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(timestamps, world_from_cam 4 × 4 poses) from a TUM trajectory file."""
+    try:
+        data = np.loadtxt(path, comments="#", ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise ScoreError(f"{path}: not a TUM trajectory ({exc})") from None
+    if data.shape[1] != 8:
+        raise ScoreError(f"{path}: expected 8 columns 'timestamp tx ty tz qx qy qz qw'")
+    poses = np.tile(np.eye(4), (len(data), 1, 1))
+    poses[:, :3, :3] = quat_to_matrix(data[:, 4:8] / np.linalg.norm(data[:, 4:8], axis=1)[:, None])
+    poses[:, :3, 3] = data[:, 1:4]
+    return data[:, 0], poses
+
+
+@dataclass
+class Truth:
+    root: Path
+    times: np.ndarray
+    poses: np.ndarray  # world_from_cam per video frame
+    centreline: dict
+    atlas_info: dict
+    defects: list[dict]
+
+    @property
+    def section(self) -> str:
+        return self.centreline["section"]
+
+    def perimeters(self) -> np.ndarray:
+        c = self.centreline
+        if c["section"] == "round":
+            return math.pi * np.array(c["diameters"])
+        return 2 * (np.array(c["widths"]) + np.array(c["heights"]))
+
+    def sizes(self) -> np.ndarray:
+        c = self.centreline
+        if c["section"] == "round":
+            return np.array(c["diameters"])
+        return np.maximum(np.array(c["widths"]), np.array(c["heights"]))
+
+    def project_to_centreline(self, points: np.ndarray) -> np.ndarray:
+        """s of the nearest centreline sample for each point."""
+        pts = np.asarray(self.centreline["points"])
+        s = np.asarray(self.centreline["s"])
+        idx = np.concatenate(
+            [
+                np.argmin(np.linalg.norm(chunk[:, None] - pts[None], axis=2), axis=1)
+                for chunk in np.array_split(np.atleast_2d(points), max(1, len(points) // 1024))
+            ]
+        )
+        return s[idx]
+
+    def tangent_at(self, s: np.ndarray) -> np.ndarray:
+        tan = np.asarray(self.centreline["tangents"])
+        grid = np.asarray(self.centreline["s"])
+        out = np.stack([np.interp(s, grid, tan[:, k]) for k in range(3)], -1)
+        return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+    def atlas(self) -> np.ndarray:
+        from pipeline.fileio import read_image
+
+        return read_image(self.root / "atlas.png")
+
+    def surface(self) -> tuple[np.ndarray, np.ndarray]:
+        import open3d as o3d
+
+        mesh = o3d.io.read_triangle_mesh(str(self.root / "surface.ply"))
+        return np.asarray(mesh.vertices), np.asarray(mesh.triangles)
+
+
+def load_truth(dataset: Path) -> Truth:
+    root = Path(dataset) / "truth"
+    if not root.is_dir():
+        raise ScoreError(f"{dataset}: no truth/ folder (only a simulated dataset can be scored)")
+    times, poses = read_tum(root / "trajectory.tum")
+    defects = _json(root / "defects.json", "the dataset's defects")
+    return Truth(
+        root,
+        times,
+        poses,
+        _json(root / "centreline.json", "the dataset's centreline"),
+        _json(root / "atlas.json", "the atlas pixel mapping"),
+        defects.get("defects", []),
+    )

@@ -1,0 +1,100 @@
+"""Stage: a surface from the SfM points, as 001 compares with Metashape's mesh.
+
+Points are oriented toward the cameras that saw them, meshed by screened Poisson
+reconstruction, and the surface is kept only where points support it (low Poisson
+density and triangles far from every point are removed): like a photogrammetry mesh, it
+has holes where the images gave no features.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pycolmap
+
+from .fileio import atomic_path, write_json
+from .stage import is_done, mark_done, stage_key
+
+log = logging.getLogger(__name__)
+
+NAME = "mesh"
+confs: dict[str, dict[str, Any]] = {
+    "poisson-trimmed": {"depth": 9, "density_quantile": 0.05, "max_gap_spacings": 3.0},
+}
+
+
+def oriented_points(rec: pycolmap.Reconstruction) -> tuple[np.ndarray, np.ndarray]:
+    """SfM points with normals pointing at the mean position of the cameras that saw them."""
+    centres = {i: rec.images[i].projection_center() for i in rec.reg_image_ids()}
+    pts, normals = [], []
+    for p in rec.points3D.values():
+        seen = [centres[el.image_id] for el in p.track.elements if el.image_id in centres]
+        if not seen:
+            continue
+        d = np.mean(seen, axis=0) - p.xyz
+        pts.append(p.xyz)
+        normals.append(d / max(np.linalg.norm(d), 1e-12))
+    return np.array(pts).reshape(-1, 3), np.array(normals).reshape(-1, 3)
+
+
+def surface_from_points(points: np.ndarray, normals: np.ndarray, conf: dict[str, Any]):
+    """Trimmed Poisson surface (an Open3D TriangleMesh) of oriented points."""
+    import open3d as o3d
+
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    pcd.normals = o3d.utility.Vector3dVector(normals)
+    mesh, density = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
+        pcd, depth=conf["depth"], linear_fit=True
+    )
+    density = np.asarray(density)
+    mesh.remove_vertices_by_mask(density < np.quantile(density, conf["density_quantile"]))
+    # Poisson closes holes; keep only triangles near the points that support them.
+    spacing = float(np.median(np.asarray(pcd.compute_nearest_neighbor_distance())))
+    centres = np.asarray(mesh.vertices)[np.asarray(mesh.triangles)].mean(axis=1)
+    gap = np.asarray(
+        o3d.geometry.PointCloud(o3d.utility.Vector3dVector(centres)).compute_point_cloud_distance(
+            pcd
+        )
+    )
+    mesh.remove_triangles_by_mask(gap > conf["max_gap_spacings"] * spacing)
+    mesh.remove_unreferenced_vertices()
+    return mesh, spacing
+
+
+def main(conf: dict[str, Any], sparse: Path, out_dir: Path) -> Path:
+    import open3d as o3d
+
+    out_dir = Path(out_dir)
+    mesh_path = out_dir / "mesh.ply"
+    key = stage_key(NAME, conf, {"sparse": sparse})
+    if is_done(out_dir, NAME, key):
+        return mesh_path
+    rec = pycolmap.Reconstruction(str(sparse))
+    points, normals = oriented_points(rec)
+    if len(points) < 50:
+        log.warning("mesh: only %d points; no surface", len(points))
+        write_json(out_dir / "mesh.json", {"points": len(points), "area_m2": 0.0})
+        mark_done(out_dir, NAME, key)
+        return mesh_path
+    mesh, spacing = surface_from_points(points, normals, conf)
+    with atomic_path(mesh_path) as tmp:
+        o3d.io.write_triangle_mesh(str(tmp.with_suffix(".ply")), mesh)
+        tmp.with_suffix(".ply").replace(tmp)
+    area = float(mesh.get_surface_area())
+    write_json(
+        out_dir / "mesh.json",
+        {
+            "points": len(points),
+            "point_spacing_m": spacing,
+            "triangles": len(mesh.triangles),
+            "area_m2": area,
+        },
+    )
+    log.info(
+        "mesh: %d triangles, %.1f mm² from %d points", len(mesh.triangles), area * 1e6, len(points)
+    )
+    mark_done(out_dir, NAME, key, {"area_m2": area})
+    return mesh_path

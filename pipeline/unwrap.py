@@ -1,0 +1,143 @@
+"""Stage: DIBR unwrapping of every registered frame onto the fitted pipe (001, section 4).
+
+Each pixel of a blank (s, θ) strip is a point on the fitted wall; it is projected into
+the frame with the camera model and pose, and takes the colour found there. The strip
+runs from the camera's own cross-section to `ahead` in front of it (100 mm in 001 at
+15-20 mm bore: six diameters by default). Each strip pixel also gets the blending
+weight of the frame pixel it came from: 1 at the image centre, falling linearly to 0 at
+the edge of the image (the image circle for a fisheye). Strips are RGBA PNGs, the
+weight in their alpha channel — as 001 stores it in the transparency layer.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pycolmap
+
+from .fileio import read_image, read_json, write_image, write_json
+from .pipe_model import PipeModel
+from .stage import is_done, mark_done, stage_key
+
+log = logging.getLogger(__name__)
+
+NAME = "unwrap"
+confs: dict[str, dict[str, Any]] = {
+    # ahead/near in pipe sizes; px_per_mm of the strips and panorama; grid_step: the
+    # projection is computed every grid_step pixels and interpolated (it is smooth).
+    "paper": {"ahead_sizes": 6.0, "near_sizes": 0.0, "px_per_mm": 10.0, "grid_step": 4},
+}
+
+
+def image_weight(camera: pycolmap.Camera, mask: np.ndarray | None) -> np.ndarray:
+    """Blending weight over the frame: 1 at the principal point, 0 at the image's edge."""
+    v, u = np.mgrid[0 : camera.height, 0 : camera.width] + 0.5
+    r = np.hypot(u - camera.principal_point_x, v - camera.principal_point_y)
+    lit = np.ones_like(r, bool) if mask is None else mask > 0
+    edge = r[lit].max() if lit.any() else r.max()
+    return np.where(lit, np.clip(1.0 - r / edge, 0.0, 1.0), 0.0).astype(np.float32)
+
+
+def strip_rows(s_cam: float, near: float, ahead: float, px_per_m: float) -> tuple[int, int]:
+    """Rows [i0, i1) of the global (s, θ) grid (row i at s = (i + 0.5) / px) a strip spans."""
+    return int(math.floor((s_cam + near) * px_per_m)), int(math.ceil((s_cam + ahead) * px_per_m))
+
+
+def unwrap_maps(
+    model: PipeModel,
+    camera: pycolmap.Camera,
+    cam_from_world: np.ndarray,
+    rows: tuple[int, int],
+    width_px: int,
+    px_per_m: float,
+    step: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Frame coordinates (map_x, map_y) of every strip pixel; NaN where not visible."""
+    i0, i1 = rows
+    # Coarse grid, projected exactly, then interpolated to every pixel.
+    ri = np.arange(i0, i1 + step, step, dtype=np.float64)
+    ci = np.arange(0, width_px + step, step, dtype=np.float64)
+    s = (ri + 0.5) / px_per_m
+    f = (ci + 0.5) / width_px
+    world = model.wall_points(s, f).reshape(-1, 3)
+    cam = world @ cam_from_world[:3, :3].T + cam_from_world[:3, 3]
+    uv = camera.img_from_cam(cam)  # NaN behind perspective and fisheye cameras
+    shape = (len(ri), len(ci))
+    coarse_x = uv[:, 0].reshape(shape).astype(np.float32)
+    coarse_y = uv[:, 1].reshape(shape).astype(np.float32)
+    out = (i1 - i0, width_px)
+    grid_y = np.arange(out[0], dtype=np.float32) / step
+    grid_x = np.arange(out[1], dtype=np.float32) / step
+    gx, gy = np.meshgrid(grid_x, grid_y)
+    fine = [cv2.remap(c, gx, gy, cv2.INTER_LINEAR) for c in (coarse_x, coarse_y)]
+    return fine[0], fine[1]
+
+
+def unwrap_frame(image: np.ndarray, weight: np.ndarray, map_x: np.ndarray, map_y: np.ndarray):
+    """(RGB strip uint8, weight strip float32): the frame resampled onto the strip."""
+    bad = ~(np.isfinite(map_x) & np.isfinite(map_y))
+    mx = np.where(bad, -1.0, map_x).astype(np.float32) - 0.5  # COLMAP centres are at +0.5
+    my = np.where(bad, -1.0, map_y).astype(np.float32) - 0.5
+    rgb = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    w = cv2.remap(weight, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    w[bad] = 0.0
+    return rgb, w
+
+
+def main(
+    conf: dict[str, Any],
+    frames: Path,
+    sparse: Path,
+    fit_json: Path,
+    out_dir: Path,
+) -> Path:
+    out_dir = Path(out_dir)
+    strips_dir = out_dir / "unwrap"
+    key = stage_key(NAME, conf, {"frames": frames, "sparse": sparse, "fit": fit_json})
+    if is_done(out_dir, NAME, key):
+        return strips_dir
+    fit = read_json(fit_json, "a fit.json written by the fit stage")
+    model = PipeModel.from_json(fit["centreline"])
+    rec = pycolmap.Reconstruction(str(sparse))
+    camera = next(iter(rec.cameras.values()))
+    mask_path = Path(frames).parent / "frames_mask.png"
+    weight = image_weight(camera, read_image(mask_path) if mask_path.exists() else None)
+    px = conf["px_per_mm"] * 1e3
+    size = 2 * model.radius if model.section == "round" else max(model.width, model.height)
+    width_px = int(round(model.perimeter * px))
+    strips_dir.mkdir(parents=True, exist_ok=True)
+    for old in strips_dir.glob("*.png"):
+        old.unlink()
+    records = []
+    for im in sorted((rec.images[i] for i in rec.reg_image_ids()), key=lambda im: im.name):
+        image = read_image(Path(frames) / im.name)[..., :3]
+        s_cam = float(model.project(im.projection_center()[None])[0])
+        rows = strip_rows(s_cam, conf["near_sizes"] * size, conf["ahead_sizes"] * size, px)
+        rows = (max(rows[0], 0), min(rows[1], int(model.length * px)))
+        if rows[1] <= rows[0]:
+            continue
+        cfw = im.cam_from_world().matrix()
+        mx, my = unwrap_maps(model, camera, cfw, rows, width_px, px, conf["grid_step"])
+        rgb, w = unwrap_frame(image, weight, mx, my)
+        rgba = np.dstack([rgb, np.round(w * 255).astype(np.uint8)])
+        write_image(strips_dir / im.name, rgba)
+        records.append({"name": im.name, "s_camera_m": s_cam, "row0": rows[0]})
+    write_json(
+        out_dir / "unwrap.json",
+        {
+            "px_per_m": px,
+            "width_px": width_px,
+            "perimeter_m": model.perimeter,
+            "length_m": model.length,
+            "section": model.section,
+            "strips": records,
+        },
+    )
+    log.info("unwrap: %d strips %d px around at %.3g px/mm", len(records), width_px, px / 1e3)
+    mark_done(out_dir, NAME, key, {"strips": len(records)})
+    return strips_dir
