@@ -99,7 +99,15 @@ def load_inspection(path: Path) -> Inspection:
 
 
 def video_path(observed: Path) -> Path:
+    """The inspection video, checked to open and decode its first frame."""
+    import av
+
     path = Path(observed) / "video.mp4"
     if not path.is_file():
         raise InputError(f"{path}: missing (expected the inspection video)")
+    try:
+        with av.open(str(path)) as container:
+            next(container.decode(video=0))
+    except (av.error.FFmpegError, StopIteration, IndexError, OSError) as exc:
+        raise InputError(f"{path}: not a readable video ({type(exc).__name__})") from None
     return path

@@ -157,7 +157,7 @@ def reconstruct(
         record.update(status="complete", reason=None)
     except (RunFailed, InputError) as exc:
         record.update(status="failed", reason=str(exc))
-        log.warning("run failed: %s", exc)
+        log.info("run failed: %s", exc)
     record["timings_s"]["total"] = sum(v for k, v in timings.items() if k != "total")
     record["peak_rss_bytes"] = peak_rss_bytes()
     write_json(out / "run.json", record)

@@ -27,29 +27,36 @@ confs: dict[str, dict[str, Any]] = {
     "weighted-raw": {"exposure_compensation": False, "min_weight": 0.02, "extent": "traversed"},
 }
 
-SRGB_GAMMA = 2.2  # exposure ratios are taken on (approximately) linear intensities
+SRGB_GAMMA = 2.2  # blending and exposure ratios work on (approximately) linear intensities
+TO_LINEAR = ((np.arange(256, dtype=np.float32) / 255.0) ** SRGB_GAMMA).astype(np.float32)
 
 
 class Blender:
-    """Accumulates weighted strips on a (rows × width) grid."""
+    """Accumulates weighted strips on a (rows × width) grid.
+
+    Pixel values are averaged as they are (sRGB), as 001 averages its images; exposure
+    gains, measured on linear intensities, are applied through the sRGB curve.
+    """
 
     def __init__(self, height: int, width: int) -> None:
         self.num = np.zeros((height, width, 3), np.float32)
         self.den = np.zeros((height, width), np.float32)
 
-    def add(self, row0: int, rgb: np.ndarray, weight: np.ndarray, gain: float = 1.0) -> None:
-        rows = slice(row0, row0 + len(rgb))
-        lin = (rgb.astype(np.float32) / 255.0) ** SRGB_GAMMA * gain
-        self.num[rows] += lin * weight[..., None]
-        self.den[rows] += weight
+    def add(self, row0: int, rgba: np.ndarray, gain: float = 1.0) -> None:
+        """Add an RGBA uint8 strip (weight in alpha) whose first row is `row0`."""
+        rows = slice(row0, row0 + len(rgba))
+        alpha = rgba[..., 3]
+        self.num[rows] += (
+            rgba[..., :3] * (alpha * np.float32(gain ** (1 / SRGB_GAMMA) / 255))[..., None]
+        )
+        self.den[rows] += alpha * np.float32(1 / 255)
 
     def result(self, min_weight: float) -> tuple[np.ndarray, np.ndarray]:
         """sRGB uint8 panorama and its coverage mask."""
         covered = self.den > min_weight
-        lin = self.num / np.maximum(self.den, 1e-12)[..., None]
-        rgb = np.clip(lin, 0, 1) ** (1 / SRGB_GAMMA)
-        rgb = np.where(covered[..., None], rgb, 0.0)
-        return np.round(rgb * 255).astype(np.uint8), covered
+        rgb = self.num / np.maximum(self.den, 1e-12)[..., None]
+        rgb[~covered] = 0.0
+        return np.clip(np.round(rgb), 0, 255).astype(np.uint8), covered
 
 
 def pair_gain(a: tuple[int, np.ndarray], b: tuple[int, np.ndarray]) -> float:
@@ -61,10 +68,9 @@ def pair_gain(a: tuple[int, np.ndarray], b: tuple[int, np.ndarray]) -> float:
     lo, hi = max(ra, rb), min(ra + len(sa), rb + len(sb))
     if hi <= lo:
         return 1.0
-    pa, pb = sa[lo - ra : hi - ra].astype(np.float32), sb[lo - rb : hi - rb].astype(np.float32)
+    pa, pb = sa[lo - ra : hi - ra], sb[lo - rb : hi - rb]
     w = (pa[..., 3] / 255.0) * (pb[..., 3] / 255.0)
-    la = ((pa[..., :3] / 255.0) ** SRGB_GAMMA).mean(-1)
-    lb = ((pb[..., :3] / 255.0) ** SRGB_GAMMA).mean(-1)
+    la, lb = TO_LINEAR[pa[..., :3]].mean(-1), TO_LINEAR[pb[..., :3]].mean(-1)
     ok = (w > 0.01) & (la < 0.98) & (lb < 0.98)  # saturated pixels say nothing of the gain
     if ok.sum() < 100:
         return 1.0
@@ -107,7 +113,7 @@ def main(conf: dict[str, Any], strips_dir: Path, out_dir: Path) -> Path:
         prev = loaded[-1]
     gains = chain_gains(pair) if conf["exposure_compensation"] else np.ones(len(loaded))
     for (row0, rgba), g in zip(loaded, gains, strict=True):
-        blender.add(row0, rgba[..., :3], rgba[..., 3].astype(np.float32) / 255.0, float(g))
+        blender.add(row0, rgba, float(g))
     pano, covered = blender.result(conf["min_weight"])
     if conf["extent"] == "traversed" and strips:
         s_cams = [rec["s_camera_m"] for rec in strips]

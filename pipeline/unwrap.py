@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -70,23 +71,40 @@ def unwrap_maps(
     shape = (len(ri), len(ci))
     coarse_x = uv[:, 0].reshape(shape).astype(np.float32)
     coarse_y = uv[:, 1].reshape(shape).astype(np.float32)
-    out = (i1 - i0, width_px)
-    grid_y = np.arange(out[0], dtype=np.float32) / step
-    grid_x = np.arange(out[1], dtype=np.float32) / step
-    gx, gy = np.meshgrid(grid_x, grid_y)
+    gx, gy = _fine_grid(i1 - i0, width_px, step)
     fine = [cv2.remap(c, gx, gy, cv2.INTER_LINEAR) for c in (coarse_x, coarse_y)]
     return fine[0], fine[1]
 
 
-def unwrap_frame(image: np.ndarray, weight: np.ndarray, map_x: np.ndarray, map_y: np.ndarray):
-    """(RGB strip uint8, weight strip float32): the frame resampled onto the strip."""
-    bad = ~(np.isfinite(map_x) & np.isfinite(map_y))
-    mx = np.where(bad, -1.0, map_x).astype(np.float32) - 0.5  # COLMAP centres are at +0.5
-    my = np.where(bad, -1.0, map_y).astype(np.float32) - 0.5
-    rgb = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-    w = cv2.remap(weight, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-    w[bad] = 0.0
-    return rgb, w
+@lru_cache(maxsize=8)
+def _fine_grid(rows: int, cols: int, step: int) -> tuple[np.ndarray, np.ndarray]:
+    """Coarse-grid coordinates of every strip pixel (cached: strips share their shape)."""
+    gx, gy = np.meshgrid(
+        np.arange(cols, dtype=np.float32) / step, np.arange(rows, dtype=np.float32) / step
+    )
+    return gx, gy
+
+
+def with_weight(image: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """The frame as RGBA, its blending weight (0..1) in the alpha channel."""
+    return np.dstack([image[..., :3], np.round(weight * 255).astype(np.uint8)])
+
+
+def unwrap_frame(rgba: np.ndarray, map_x: np.ndarray, map_y: np.ndarray) -> np.ndarray:
+    """The RGBA frame resampled onto the strip (RGBA uint8, the weight in alpha).
+
+    Strip pixels the frame does not see (NaN in the maps, or outside the image) come out
+    transparent: zero weight.
+    """
+    # COLMAP puts pixel centres at +0.5, OpenCV at integers.
+    return cv2.remap(
+        rgba,
+        map_x - 0.5,
+        map_y - 0.5,
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=0,
+    )
 
 
 def main(
@@ -123,9 +141,7 @@ def main(
             continue
         cfw = im.cam_from_world().matrix()
         mx, my = unwrap_maps(model, camera, cfw, rows, width_px, px, conf["grid_step"])
-        rgb, w = unwrap_frame(image, weight, mx, my)
-        rgba = np.dstack([rgb, np.round(w * 255).astype(np.uint8)])
-        write_image(strips_dir / im.name, rgba)
+        write_image(strips_dir / im.name, unwrap_frame(with_weight(image, weight), mx, my))
         records.append({"name": im.name, "s_camera_m": s_cam, "row0": rows[0]})
     write_json(
         out_dir / "unwrap.json",

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+import pipeline  # noqa: F401  (OpenCV before pycolmap: see pipeline/__init__.py)
+
 ROOT = Path(__file__).resolve().parent.parent
 SCENES = ROOT / "scenes"
 

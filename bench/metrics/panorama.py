@@ -43,44 +43,49 @@ def _wrap_columns(img: np.ndarray, extra: int) -> np.ndarray:
     return np.concatenate([img, img[:, :extra]], axis=1)
 
 
+def _small(x: np.ndarray, factor: int) -> np.ndarray:
+    size = (max(1, x.shape[1] // factor), max(1, x.shape[0] // factor))
+    return cv2.resize(x, size, interpolation=cv2.INTER_AREA)
+
+
+def _masked_match(search: np.ndarray, template: np.ndarray) -> np.ndarray:
+    """Normalised correlation counting only the template's non-zero (covered) pixels."""
+    mask = (np.abs(template) > 0).astype(np.float32)
+    score = cv2.matchTemplate(search, template, cv2.TM_CCORR_NORMED, mask=mask)
+    return np.nan_to_num(score, nan=-1.0, posinf=-1.0, neginf=-1.0)
+
+
 def global_shift(pano: np.ndarray, atlas: np.ndarray, factor: int = 4) -> tuple[int, int, float]:
     """Atlas (row, column) where the panorama's pixel (0, 0) lands, and the peak NCC.
 
     Coarse search over every s shift and every θ shift (columns wrap around the pipe),
-    then refinement at full resolution. Inputs are normalised images of equal width.
+    then refinement at full resolution. Inputs are normalised images of equal width, zero
+    where there is nothing to match; the panorama may hang over the atlas's ends.
     """
-    small = lambda x: cv2.resize(  # noqa: E731
-        x,
-        (max(1, x.shape[1] // factor), max(1, x.shape[0] // factor)),
-        interpolation=cv2.INTER_AREA,
-    )
-    p, a = small(pano), small(atlas)
-    if p.shape[0] > a.shape[0]:
-        raise ValueError("the panorama is longer than the atlas")
-    search = _wrap_columns(a, p.shape[1] - 1)
-    score = cv2.matchTemplate(search, p, cv2.TM_CCORR_NORMED)
+    margin = pano.shape[0]
+    padded = np.pad(atlas, ((margin, margin), (0, 0)))
+    p, a = _small(pano, factor), _small(padded, factor)
+    score = _masked_match(_wrap_columns(a, p.shape[1] - 1), p)
     r, c = np.unravel_index(int(np.argmax(score)), score.shape)
     # Refine around the coarse peak at full resolution.
-    r0, c0 = r * factor, c * factor
-    pad = 2 * factor
-    lo = max(0, r0 - pad)
-    hi = min(atlas.shape[0], r0 + pano.shape[0] + pad)
-    search = _wrap_columns(atlas, pano.shape[1] + 2 * pad)
+    r0, c0, pad = r * factor, c * factor, 2 * factor
+    lo, hi = max(0, r0 - pad), min(padded.shape[0], r0 + pano.shape[0] + pad)
+    search = _wrap_columns(padded, pano.shape[1] + 2 * pad)
     search = np.roll(search, -(c0 - pad), axis=1)[lo:hi, : pano.shape[1] + 2 * pad]
-    fine = cv2.matchTemplate(search, pano, cv2.TM_CCORR_NORMED)
+    fine = _masked_match(search, pano)
     fr, fc = np.unravel_index(int(np.argmax(fine)), fine.shape)
-    return int(lo + fr), int((c0 - pad + fc) % atlas.shape[1]), float(fine.max())
+    return int(lo + fr) - margin, int((c0 - pad + fc) % atlas.shape[1]), float(fine.max())
 
 
 def aligned_atlas(atlas: np.ndarray, shift: tuple[int, int], shape: tuple[int, int]) -> np.ndarray:
-    """The part of the atlas under the panorama after the shift (columns wrap)."""
+    """The part of the atlas under the panorama after the shift (columns wrap); zero past
+    the atlas's ends."""
     r, c = shift
-    rows = atlas[r : r + shape[0]]
-    if len(rows) < shape[0]:
-        rows = np.concatenate(
-            [rows, np.zeros((shape[0] - len(rows),) + rows.shape[1:], rows.dtype)]
-        )
-    return np.roll(rows, -c, axis=1)
+    out = np.zeros(tuple(shape[:2]) + atlas.shape[2:], atlas.dtype)
+    lo, hi = max(r, 0), min(r + shape[0], atlas.shape[0])
+    if hi > lo:
+        out[lo - r : hi - r] = atlas[lo:hi]
+    return np.roll(out, -c, axis=1)
 
 
 def placed_on_atlas(pano: np.ndarray, shift: tuple[int, int], shape: tuple[int, int]):

@@ -1,0 +1,126 @@
+"""`borebench run/reconstruct/score` end to end on `tiny`, and bad input to them."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BOREBENCH = Path(sys.executable).with_name("borebench")
+REQUIRED = {
+    "trajectory.registered_fraction",
+    "trajectory.ate_rmse_sim3",
+    "trajectory.ate_rmse_se3",
+    "trajectory.rpe_per_m",
+    "trajectory.scale_error",
+    "fit.diameter_error",
+    "fit.axis_angle_error",
+    "surface.truth_area",
+    "surface.panorama_area",
+    "surface.panorama_coverage",
+    "surface.mesh_area",
+    "surface.mesh_coverage",
+    "panorama.displacement_median",
+    "panorama.displacement_p95",
+    "panorama.ncc",
+    "cost.total_s",
+    "cost.peak_rss_bytes",
+}
+
+
+def borebench(*args, cwd=None):
+    return subprocess.run(
+        [str(BOREBENCH), *args], capture_output=True, text=True, timeout=900, cwd=cwd
+    )
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiny") / "out"
+    result = borebench("run", "tiny", "-o", str(out), "--spp", "4")
+    assert result.returncode == 0, result.stderr[-2000:]
+    return out, result
+
+
+def test_run_renders_reconstructs_and_scores(tiny_run):
+    out, result = tiny_run
+    run = json.loads((out / "run" / "run.json").read_text())
+    assert run["status"] == "complete" and run["method"] == "videoscope-unwrap"
+    assert set(run["timings_s"]) >= {"frames", "sfm", "scale", "fit", "unwrap", "stitch", "mesh"}
+    for name in ("sparse/cameras.bin", "fit.json", "panorama.png", "panorama.json", "mesh.ply"):
+        assert (out / "run" / name).is_file(), name
+    scores = json.loads((out / "run" / "scores.json").read_text())
+    metrics = {m["name"]: m for m in scores["metrics"]}
+    assert set(metrics) >= REQUIRED
+    assert all({"name", "value", "unit", "params"} == set(m) for m in scores["metrics"])
+    # Sanity, not accuracy goals (those are measured by the bench on real-sized scenes):
+    assert metrics["trajectory.registered_fraction"]["value"] > 0.8
+    assert metrics["trajectory.ate_rmse_sim3"]["value"] < 0.002  # 2 mm in a 20 mm pipe
+    assert metrics["surface.panorama_coverage"]["value"] > 0.5
+    assert "trajectory.ate_rmse_sim3" in result.stdout and "mm" in result.stdout
+
+
+def test_run_again_resumes_every_stage(tiny_run, tmp_path):
+    out, _ = tiny_run
+    run = tmp_path / "again"
+    shutil.copytree(out / "run", run)
+    result = borebench("reconstruct", str(out / "dataset"), "-o", str(run))
+    assert result.returncode == 0, result.stderr[-2000:]
+    timings = json.loads((run / "run.json").read_text())["timings_s"]
+    assert timings["sfm"] < 1.0  # skipped: same conf, same inputs
+
+
+def test_score_refuses_a_dataset_without_truth(tiny_run, tmp_path):
+    out, _ = tiny_run
+    real = tmp_path / "real"
+    shutil.copytree(out / "dataset" / "observed", real / "observed")
+    result = borebench("score", str(real), str(out / "run"))
+    assert result.returncode == 1 and "no truth/" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_score_refuses_a_run_of_another_dataset(tiny_run, tmp_path):
+    out, _ = tiny_run
+    other = tmp_path / "other"
+    shutil.copytree(out / "dataset", other)
+    (other / "observed" / "inspection.json").write_text(
+        (other / "observed" / "inspection.json").read_text().replace("cement", "concrete")
+    )
+    result = borebench("score", str(other), str(out / "run"))
+    assert result.returncode == 1 and "another dataset" in result.stderr
+
+
+@pytest.mark.parametrize(
+    ("break_it", "message"),
+    [
+        (lambda obs: (obs / "video.mp4").unlink(), "video.mp4: missing"),
+        (
+            lambda obs: (obs / "video.mp4").write_bytes(b"not a video at all"),
+            "not a readable video",
+        ),
+        (
+            lambda obs: (obs / "camera.json").write_text(
+                '{"model": "OPENCV_FISHEYE", "width": 64, "height": 64, "params": [1, 2]}'
+            ),
+            "pycolmap rejects this camera",
+        ),
+        (lambda obs: (obs / "camera.json").write_text("{broken"), "camera.json: not valid JSON"),
+        (
+            lambda obs: (obs / "inspection.json").write_text('{"section": "oval"}'),
+            "field 'section' must be",
+        ),
+    ],
+)
+def test_bad_observed_input_is_one_line(tiny_run, tmp_path, break_it, message):
+    out, _ = tiny_run
+    data = tmp_path / "broken"
+    shutil.copytree(out / "dataset" / "observed", data / "observed")
+    break_it(data / "observed")
+    result = borebench("reconstruct", str(data), "-o", str(tmp_path / "run"))
+    assert result.returncode == 1
+    assert message in result.stderr, result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
