@@ -34,7 +34,7 @@ METHODS: dict[str, dict[str, Any]] = {
         "stages": {
             "frames": frames.confs["videoscope"],
             "sfm": sfm.confs["sequential-incremental"],
-            "scale": scale.confs["known-size"],
+            "scale": scale.confs["known-size-local"],
             "fit": fit.confs["one-diameter"],
             "unwrap": unwrap.confs["paper"],
             "stitch": stitch.confs["weighted"],

@@ -1,8 +1,11 @@
 """Stage: metric scale from the known pipe size (001: known diameter / fitted diameter).
 
 SfM has no scale. Sections about one diameter long are fitted along the camera path
-with a free size; the scale is the known size over their median fitted size. The scaled
-model (metres) is written to `sparse/`.
+with a free size; the scale is the known size over their median fitted size (001). A
+monocular reconstruction moving forward down a pipe also drifts in scale (the copper
+preset's drifted by ±8 % over 754 mm), so with `local` the scale follows the pipe: each
+section's known/fitted ratio, smoothed over neighbouring sections, rescales the model
+piece by piece along the camera path. The scaled model (metres) goes to `sparse/`.
 """
 
 from __future__ import annotations
@@ -15,14 +18,17 @@ import numpy as np
 import pycolmap
 
 from .fileio import InputError, write_json
-from .fitting import fit_sections, smooth_path
+from .fitting import Path3, extend_path, fit_sections, smooth_path
 from .observed import load_inspection
 from .stage import is_done, mark_done, stage_key
 
 log = logging.getLogger(__name__)
 
 NAME = "scale"
-confs: dict[str, dict[str, Any]] = {"known-size": {"slice_sizes": 1.0, "min_points": 30}}
+confs: dict[str, dict[str, Any]] = {
+    "known-size": {"slice_sizes": 1.0, "min_points": 30, "local": False, "smooth_sections": 5},
+    "known-size-local": {"slice_sizes": 1.0, "min_points": 30, "local": True, "smooth_sections": 5},
+}
 
 
 def camera_path_points(rec: pycolmap.Reconstruction) -> np.ndarray:
@@ -45,7 +51,8 @@ def measure_scale(rec: pycolmap.Reconstruction, section: str, size: float, conf:
     s_pts = rough.project(pts)
     near = np.stack([np.interp(s_pts, rough.s, rough.points[:, k]) for k in range(3)], 1)
     guess = 2 * float(np.median(np.linalg.norm(pts - near, axis=1)))
-    path = smooth_path(centres, spacing=guess / 2)
+    # Continued past the ends: the wall ahead of the last camera is seen, and fitted too.
+    path = extend_path(smooth_path(centres, spacing=guess / 2), before=guess, after=6 * guess)
     kwargs = {"radius": guess / 2} if section == "round" else {"width": guess, "height": guess}
     sections = fit_sections(
         pts,
@@ -65,8 +72,11 @@ def measure_scale(rec: pycolmap.Reconstruction, section: str, size: float, conf:
     order = np.argsort(fitted)
     cum = np.cumsum(weights[order]) / weights.sum()
     median = float(fitted[order][np.searchsorted(cum, 0.5)])  # weighted median
+    along = path.project(np.array([sec.centre for sec in sections]))
     return {
         "scale": size / median,
+        "section_path_s_model_units": along.tolist(),
+        "path_points_model_units": path.points.tolist(),
         "fitted_size_model_units": median,
         "known_size_m": size,
         "sections": len(sections),
@@ -78,6 +88,51 @@ def measure_scale(rec: pycolmap.Reconstruction, section: str, size: float, conf:
     }
 
 
+def local_scales(info: dict, smooth: int) -> tuple[np.ndarray, np.ndarray]:
+    """(path s, scale) samples: known/fitted per section, running median of `smooth`."""
+    s = np.array(info["section_path_s_model_units"])
+    k = info["known_size_m"] / np.array(info["section_sizes_model_units"])
+    order = np.argsort(s)
+    s, k = s[order], k[order]
+    half = smooth // 2
+    k = np.array([np.median(k[max(0, i - half) : i + half + 1]) for i in range(len(k))])
+    # A section that fitted badly must not bend the model: stay near the global scale.
+    k = np.clip(k, 0.7 * info["scale"], 1.3 * info["scale"])
+    return s, k
+
+
+def rescale_along_path(rec: pycolmap.Reconstruction, path: Path3, s_k: np.ndarray, k: np.ndarray):
+    """Scale the model piecewise along the path: each point keeps its place across the
+    path, scaled by the local factor, and the path itself is stretched by it."""
+    mid = 0.5 * (path.s[1:] + path.s[:-1])
+    new_path = np.concatenate(
+        [
+            path.points[:1],
+            path.points[0]
+            + np.cumsum(np.interp(mid, s_k, k)[:, None] * np.diff(path.points, axis=0), axis=0),
+        ]
+    )
+
+    def moved(x: np.ndarray) -> np.ndarray:
+        sigma = path.project(x)
+        base = np.stack([np.interp(sigma, path.s, path.points[:, j]) for j in range(3)], 1)
+        new_base = np.stack([np.interp(sigma, path.s, new_path[:, j]) for j in range(3)], 1)
+        return new_base + np.interp(sigma, s_k, k)[:, None] * (x - base)
+
+    ids = list(rec.points3D)
+    if ids:
+        xyz = moved(np.array([rec.points3D[i].xyz for i in ids]))
+        for i, p in zip(ids, xyz, strict=True):
+            rec.points3D[i].xyz = p
+    for fid in rec.reg_frame_ids():
+        frame = rec.frame(fid)
+        rig_from_world = frame.rig_from_world
+        rot = rig_from_world.rotation.matrix()
+        centre = -rot.T @ rig_from_world.translation
+        new_centre = moved(centre[None])[0]
+        frame.rig_from_world = pycolmap.Rigid3d(rig_from_world.rotation, -rot @ new_centre)
+
+
 def main(conf: dict[str, Any], model_dir: Path, inspection_json: Path, out_dir: Path) -> Path:
     out_dir = Path(out_dir)
     sparse = out_dir / "sparse"
@@ -87,7 +142,16 @@ def main(conf: dict[str, Any], model_dir: Path, inspection_json: Path, out_dir: 
     inspection = load_inspection(inspection_json)
     rec = pycolmap.Reconstruction(str(model_dir))
     info = measure_scale(rec, inspection.section, inspection.size, conf)
-    rec.transform(pycolmap.Sim3d(info["scale"], pycolmap.Rotation3d(), np.zeros(3)))
+    if conf["local"] and info["sections"] >= 3:
+        s_k, k = local_scales(info, conf["smooth_sections"])
+        path = Path3(
+            np.array(info["path_points_model_units"]),
+            Path3.through(np.array(info["path_points_model_units"])).s,
+        )
+        rescale_along_path(rec, path, s_k, k)
+        info["local_scale"] = {"path_s_model_units": s_k.tolist(), "scale": k.tolist()}
+    else:
+        rec.transform(pycolmap.Sim3d(info["scale"], pycolmap.Rotation3d(), np.zeros(3)))
     sparse.mkdir(parents=True, exist_ok=True)
     rec.write(str(sparse))
     write_json(out_dir / "scale.json", info)

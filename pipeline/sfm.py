@@ -23,12 +23,16 @@ log = logging.getLogger(__name__)
 
 NAME = "sfm"
 confs: dict[str, dict[str, Any]] = {
+    # abs_pose_min_inliers: registering a frame needs this many 2D-3D inliers (COLMAP: 30).
+    # Inside a pipe the camera moves forward and sees its own LEDs' glare: 15 bridges the
+    # frames where it nears the wall (copper preset: 23-50 inliers between neighbours).
     "sequential-incremental": {
         "mapper": "incremental",
         "overlap": 10,
         "max_features": 4096,
         "refine_intrinsics": False,
         "min_matches": 15,
+        "abs_pose_min_inliers": 15,
     },
     "sequential-global": {
         "mapper": "global",
@@ -36,6 +40,7 @@ confs: dict[str, dict[str, Any]] = {
         "max_features": 4096,
         "refine_intrinsics": False,
         "min_matches": 15,
+        "abs_pose_min_inliers": 15,
     },
 }
 
@@ -64,6 +69,10 @@ def _map(conf: dict[str, Any], db: Path, frames: Path, models: Path) -> dict:
     options.ba_refine_focal_length = refine
     options.ba_refine_principal_point = False
     options.ba_refine_extra_params = refine
+    options.mapper.abs_pose_refine_focal_length = refine
+    options.mapper.abs_pose_refine_extra_params = refine
+    options.mapper.abs_pose_min_num_inliers = conf["abs_pose_min_inliers"]
+    options.mapper.abs_pose_min_inlier_ratio = 0.1
     options.random_seed = 0  # reproducible runs
     return pycolmap.incremental_mapping(db, frames, models, options=options)
 
