@@ -914,10 +914,16 @@ def _copper(p: Patch, rich: float, colour: Array | None, seed: int) -> Surface:
     # Tarnish: the metal darkens toward rose-brown in broad clouds.
     tarnish = smoothstep(-1.2, 1.5, p.fbm(sub_seed(seed, "tarnish"), 0.15, finest=0.002))
     dull = base * np.array([0.55, 0.42, 0.38], np.float32)
-    # Fine mottling of the film (mm scale) gives a videoscope something to match on.
+    # Fine mottling of the film (mm scale) gives a videoscope something to match on. The
+    # film never vanishes entirely, so the mottle is not clipped away where the broad
+    # tarnish is light (that left texture-poor stretches of bare copper).
     mottle = p.fbm(sub_seed(seed, "mottle"), 0.004, finest=0.0002)
-    film = np.clip(tarnish * lerp(0.25, 0.6, rich) + lerp(0.04, 0.25, rich) * mottle, 0.0, 1.0)
+    amp = lerp(0.04, 0.25, rich)
+    film = np.clip(amp + tarnish * lerp(0.25, 0.5, rich) + amp * mottle, 0.0, 1.0)
     surf.albedo = mix(surf.albedo, dull, film)
+    # Oxide specks: dark dots a few tenths of a mm across, in clusters.
+    specks = p.spots(sub_seed(seed, "specks"), 0.0012, 0.05 * feat, clump=0.6)
+    surf.albedo = mix(surf.albedo, base * np.array([0.3, 0.22, 0.2], np.float32), 0.8 * specks)
     # The tarnish film is a thin oxide: partly diffuse, rougher than bare metal.
     surf.metallic = (surf.metallic * (1.0 - 0.6 * film)).astype(np.float32)
     surf.roughness += 0.08 * film
