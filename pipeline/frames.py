@@ -23,10 +23,10 @@ log = logging.getLogger(__name__)
 NAME = "frames"
 confs: dict[str, dict[str, Any]] = {
     # `stride`: every n-th video frame; `per_second`: that many per second instead.
-    "videoscope": {"stride": None, "per_second": 10.0, "drop_blurred": False, "blur_ratio": 0.5},
+    "videoscope": {"stride": None, "per_second": 15.0, "drop_blurred": False, "blur_ratio": 0.5},
     "videoscope-shaky": {
         "stride": None,
-        "per_second": 15.0,
+        "per_second": 30.0,
         "drop_blurred": True,
         "blur_ratio": 0.5,
     },

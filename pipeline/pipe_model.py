@@ -59,6 +59,20 @@ class PipeModel:
         return 2 * (self.width + self.height)
 
     @classmethod
+    def straight(cls, length: float, radius: float, spacing: float) -> PipeModel:
+        """A straight round pipe along +X from the origin, θ = 0 toward +Z (tests, benchmarks)."""
+        s = np.linspace(0.0, length, max(2, int(math.ceil(length / spacing)) + 1))
+        n = len(s)
+        return cls(
+            "round",
+            s,
+            np.stack([s, np.zeros(n), np.zeros(n)], 1),
+            np.tile([1.0, 0.0, 0.0], (n, 1)),
+            np.tile([0.0, 0.0, 1.0], (n, 1)),
+            radius=radius,
+        )
+
+    @classmethod
     def from_sections(cls, sections: list[Section], up_hint: np.ndarray, spacing: float):
         """A centreline through the section middles, tangent to their axes (cubic Hermite),
         extended half a slice beyond the first and last ones, resampled every `spacing`."""

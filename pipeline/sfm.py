@@ -23,9 +23,12 @@ log = logging.getLogger(__name__)
 
 NAME = "sfm"
 confs: dict[str, dict[str, Any]] = {
-    # abs_pose_min_inliers: registering a frame needs this many 2D-3D inliers (COLMAP: 30).
-    # Inside a pipe the camera moves forward and sees its own LEDs' glare: 15 bridges the
-    # frames where it nears the wall (copper preset: 23-50 inliers between neighbours).
+    # Inside a pipe the camera moves forward and sees its own LEDs' glare, so two COLMAP
+    # defaults are relaxed. abs_pose_min_inliers: registering a frame needs this many
+    # 2D-3D inliers (COLMAP: 30); 15 bridges frames near the wall (copper preset: 23-50
+    # inliers between neighbours). init_forward: the largest forward share of the motion
+    # of an initial pair (COLMAP: 0.95, which refuses most pairs in a pipe), with a
+    # smaller least triangulation angle for it (6° instead of 16°).
     "sequential-incremental": {
         "mapper": "incremental",
         "overlap": 10,
@@ -33,16 +36,12 @@ confs: dict[str, dict[str, Any]] = {
         "refine_intrinsics": False,
         "min_matches": 15,
         "abs_pose_min_inliers": 15,
-    },
-    "sequential-global": {
-        "mapper": "global",
-        "overlap": 10,
-        "max_features": 4096,
-        "refine_intrinsics": False,
-        "min_matches": 15,
-        "abs_pose_min_inliers": 15,
+        "init_forward": 0.999,
+        "init_min_angle_deg": 6.0,
+        "first_octave": 0,
     },
 }
+confs["sequential-global"] = {**confs["sequential-incremental"], "mapper": "global"}
 
 
 def _extract(conf: dict[str, Any], db: Path, frames: Path, camera: pycolmap.Camera) -> None:
@@ -51,6 +50,9 @@ def _extract(conf: dict[str, Any], db: Path, frames: Path, camera: pycolmap.Came
     reader.camera_params = ",".join(f"{p:.10g}" for p in camera.params)
     extraction = pycolmap.FeatureExtractionOptions()
     extraction.sift.max_num_features = conf["max_features"]
+    # COLMAP doubles the image first (octave -1): 4x the work for features smaller than
+    # any our frames resolve; 0 starts at full size.
+    extraction.sift.first_octave = conf["first_octave"]
     pycolmap.extract_features(
         db,
         frames,
@@ -73,6 +75,8 @@ def _map(conf: dict[str, Any], db: Path, frames: Path, models: Path) -> dict:
     options.mapper.abs_pose_refine_extra_params = refine
     options.mapper.abs_pose_min_num_inliers = conf["abs_pose_min_inliers"]
     options.mapper.abs_pose_min_inlier_ratio = 0.1
+    options.mapper.init_max_forward_motion = conf["init_forward"]
+    options.mapper.init_min_tri_angle = conf["init_min_angle_deg"]
     options.random_seed = 0  # reproducible runs
     return pycolmap.incremental_mapping(db, frames, models, options=options)
 

@@ -151,9 +151,10 @@ def _speed_profile(spec: Spec, rng: np.random.Generator) -> tuple[np.ndarray, np
     m = spec.motion
     duration = m.total_duration()
     t = np.linspace(0.0, duration, max(2, int(duration * 1000)) + 1)
-    comp = band_noise(rng, 0.5 / m.speed_period, 2.0 / m.speed_period)
-    # Stop-and-go at variation 1: the speed dips to zero but the probe never reverses.
-    v = np.maximum(1.0 + m.speed_variation * math.sqrt(2) * eval_noise(comp, t), 0.0)
+    noise = eval_noise(band_noise(rng, 0.5 / m.speed_period, 2.0 / m.speed_period), t)
+    # An amplitude: the speed stays within mean · (1 ± variation); stop-and-go at 1 (the
+    # probe dips to a halt but never reverses).
+    v = np.maximum(1.0 + m.speed_variation * noise / np.abs(noise).max(), 0.0)
     dist = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
     dist *= m.travel() / dist[-1]  # the spec's travel and mean speed hold exactly
     return t, m.start + dist

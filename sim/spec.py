@@ -423,7 +423,10 @@ class Motion(_Model):
     duration: Time | None = Field(None, description="Duration of the video.", gt=0)
     speed: Speed = Field(description="Mean speed along the centreline.", gt=0)
     speed_variation: float = Field(
-        0.0, description="Relative amplitude of speed changes (stop-and-go at 1).", ge=0, le=1
+        0.0,
+        description="Speed stays within mean × (1 ± this); 1 is stop-and-go.",
+        ge=0,
+        le=1,
     )
     speed_period: Time = Field(2.0, description="Typical period of the speed changes.", gt=0)
     offset: Length = Field(0.0, description="Mean distance of the camera from the axis.", ge=0)

@@ -17,19 +17,6 @@ from pipeline.unwrap import image_weight, strip_rows, unwrap_frame, unwrap_maps,
 R, PX, AHEAD, FRAMES = 0.0075, 10_000.0, 0.09, 40
 
 
-def pipe(length: float) -> PipeModel:
-    s = np.linspace(0, length, int(length / 0.00075) + 1)
-    n = len(s)
-    return PipeModel(
-        "round",
-        s,
-        np.stack([s, np.zeros(n), np.zeros(n)], 1),
-        np.tile([1.0, 0, 0], (n, 1)),
-        np.tile([0.0, 0, 1], (n, 1)),
-        radius=R,
-    )
-
-
 @pytest.fixture(scope="module")
 def setup():
     f = 240 / math.radians(60)
@@ -50,7 +37,7 @@ def setup():
         pose[:3, :3] = np.stack([[0, -1.0, 0], [0, 0, -1.0], [1.0, 0, 0]], 1)
         pose[:3, 3] = [0.005 + k * 0.0035, 0.0, -0.0015]
         poses.append(pose)
-    model = pipe(poses[-1][0, 3] + 2 * AHEAD)
+    model = PipeModel.straight(poses[-1][0, 3] + 2 * AHEAD, R, 0.00075)
     return camera, frames, poses, model
 
 

@@ -18,16 +18,7 @@ LENGTH = 0.12
 
 
 def straight_pipe() -> PipeModel:
-    s = np.linspace(0, LENGTH, 121)
-    n = len(s)
-    return PipeModel(
-        "round",
-        s,
-        np.stack([s, np.zeros(n), np.zeros(n)], 1),
-        np.tile([1.0, 0, 0], (n, 1)),
-        np.tile([0.0, 0, 1], (n, 1)),
-        radius=R,
-    )
+    return PipeModel.straight(LENGTH, R, 0.001)
 
 
 def atlas_texture(rows: int, cols: int) -> np.ndarray:
