@@ -38,7 +38,7 @@ confs: dict[str, dict[str, Any]] = {
         "abs_pose_min_inliers": 15,
         "init_forward": 0.999,
         "init_min_angle_deg": 6.0,
-        "first_octave": 0,
+        "first_octave": -1,
     },
 }
 confs["sequential-global"] = {**confs["sequential-incremental"], "mapper": "global"}
@@ -50,8 +50,8 @@ def _extract(conf: dict[str, Any], db: Path, frames: Path, camera: pycolmap.Came
     reader.camera_params = ",".join(f"{p:.10g}" for p in camera.params)
     extraction = pycolmap.FeatureExtractionOptions()
     extraction.sift.max_num_features = conf["max_features"]
-    # COLMAP doubles the image first (octave -1): 4x the work for features smaller than
-    # any our frames resolve; 0 starts at full size.
+    # -1 (COLMAP's default) doubles the image first: 3x slower than 0, but on the copper
+    # preset 0 lost the small features that hold the reconstruction together.
     extraction.sift.first_octave = conf["first_octave"]
     pycolmap.extract_features(
         db,
