@@ -177,13 +177,15 @@ def mesh_metrics(truth: Truth, run: Path, sim: Similarity, s_range, tau: float):
     verts = sim.apply(np.asarray(mesh.vertices))
     tris = np.asarray(mesh.triangles)
     wall = truth_wall_points(truth, *s_range, spacing=tau / 2)
-    d = point_to_mesh(wall, verts, tris)
+    covered = point_to_mesh(wall, verts, tris) < tau
+    top = np.cos(truth.theta_of(wall)) > 0
+    by_side = {"top_half": float(covered[top].mean()), "bottom_half": float(covered[~top].mean())}
     metrics.append(
         Metric(
             "surface.mesh_coverage",
-            float((d < tau).mean()),
+            float(covered.mean()),
             "1",
-            {"tau_m": tau, "alignment": "sim3"},
+            {"tau_m": tau, "alignment": "sim3", **by_side},
         )
     )
     return metrics, area
@@ -216,6 +218,12 @@ def panorama_metrics(truth: Truth, run: Path, s_range, truth_area: float) -> tup
     t0 = int((s_range[0] - atlas_info["s_start_m"]) * px)
     t1 = int(math.ceil((s_range[1] - atlas_info["s_start_m"]) * px))
     traversed = on_atlas[max(t0, 0) : t1]
+    top = np.cos(2 * np.pi * (np.arange(width) + 0.5) / width) > 0  # atlas columns by θ
+    by_side = {
+        "top_half": float(traversed[:, top].mean()),
+        "bottom_half": float(traversed[:, ~top].mean()),
+    }
+    top = np.cos(2 * np.pi * (np.arange(width) + 0.5) / width) > 0  # columns by θ
     shift = {
         "s_m": row / px + atlas_info["s_start_m"] - info["s_start_m"],
         "theta_fraction": col / width,
@@ -226,7 +234,7 @@ def panorama_metrics(truth: Truth, run: Path, s_range, truth_area: float) -> tup
             "surface.panorama_coverage",
             float(traversed.mean()),
             "1",
-            {"alignment": "global (s, θ) shift", **shift},
+            {"alignment": "global (s, θ) shift", **shift, **by_side},
         )
     )
     aligned = pano_metrics.aligned_atlas(a_norm, (row, col), p_norm.shape)

@@ -75,17 +75,29 @@ class Truth:
             return np.array(c["diameters"])
         return np.maximum(np.array(c["widths"]), np.array(c["heights"]))
 
-    def project_to_centreline(self, points: np.ndarray) -> np.ndarray:
-        """s of the nearest centreline sample for each point."""
+    def _nearest_sample(self, points: np.ndarray) -> np.ndarray:
         pts = np.asarray(self.centreline["points"])
-        s = np.asarray(self.centreline["s"])
-        idx = np.concatenate(
+        points = np.atleast_2d(points)
+        return np.concatenate(
             [
                 np.argmin(np.linalg.norm(chunk[:, None] - pts[None], axis=2), axis=1)
-                for chunk in np.array_split(np.atleast_2d(points), max(1, len(points) // 1024))
+                for chunk in np.array_split(points, max(1, len(points) // 1024))
             ]
         )
-        return s[idx]
+
+    def project_to_centreline(self, points: np.ndarray) -> np.ndarray:
+        """s of the nearest centreline sample for each point."""
+        return np.asarray(self.centreline["s"])[self._nearest_sample(points)]
+
+    def theta_of(self, points: np.ndarray) -> np.ndarray:
+        """θ of wall points: from the top, clockwise looking along +s, in [0, 2π)."""
+        i = self._nearest_sample(points)
+        c = np.asarray(self.centreline["points"])[i]
+        t = np.asarray(self.centreline["tangents"])[i]
+        up = np.asarray(self.centreline["ups"])[i]
+        d = np.atleast_2d(points) - c
+        right = np.cross(t, up)
+        return np.mod(np.arctan2((d * right).sum(1), (d * up).sum(1)), 2 * math.pi)
 
     def tangent_at(self, s: np.ndarray) -> np.ndarray:
         tan = np.asarray(self.centreline["tangents"])
