@@ -107,15 +107,17 @@ def trajectory_metrics(truth: Truth, names: list[str], est: np.ndarray, n_frames
 
 
 def fit_metrics(truth: Truth, run: Path, sim: Similarity) -> list[Metric]:
-    scale_json, fit_json = run / "scale.json", run / "fit.json"
-    if not (scale_json.is_file() and fit_json.is_file()):
+    fit_json = run / "fit.json"
+    if not fit_json.is_file():
         return []
-    sc, fit = json.loads(scale_json.read_text()), json.loads(fit_json.read_text())
+    fit = json.loads(fit_json.read_text())
     out = []
-    if sc.get("section_sizes_model_units"):
-        centres = sim.apply(np.array(sc["section_centres_model_units"]) * sc["scale"])
+    measured_secs = fit.get("measured_sections", [])
+    if measured_secs:
+        centres = sim.apply(np.array([m["centre"] for m in measured_secs]))
         s = truth.project_to_centreline(centres)
-        measured = np.array(sc["section_sizes_model_units"]) * sc["scale"] * sim.scale
+        # In the run's own metres: the size a user reads off the model.
+        measured = np.array([m["size_m"] for m in measured_secs])
         true = np.interp(s, truth.centreline["s"], truth.sizes())
         err = np.abs(measured - true) / true
         out.append(
@@ -125,9 +127,10 @@ def fit_metrics(truth: Truth, run: Path, sim: Similarity) -> list[Metric]:
                 "1",
                 {
                     "sections": len(err),
+                    "p95": float(np.percentile(err, 95)),
                     "max": float(err.max()),
                     "measured_m": float(np.median(measured)),
-                    "note": "free-size sections, in truth units via the Sim(3)",
+                    "note": "free-size fits of the final model's slices, in the run's metres",
                 },
             )
         )
@@ -223,7 +226,6 @@ def panorama_metrics(truth: Truth, run: Path, s_range, truth_area: float) -> tup
         "top_half": float(traversed[:, top].mean()),
         "bottom_half": float(traversed[:, ~top].mean()),
     }
-    top = np.cos(2 * np.pi * (np.arange(width) + 0.5) / width) > 0  # columns by θ
     shift = {
         "s_m": row / px + atlas_info["s_start_m"] - info["s_start_m"],
         "theta_fraction": col / width,
@@ -238,15 +240,20 @@ def panorama_metrics(truth: Truth, run: Path, s_range, truth_area: float) -> tup
         )
     )
     aligned = pano_metrics.aligned_atlas(a_norm, (row, col), p_norm.shape)
+    polarity = 1.0 if peak >= 0 else -1.0
     metrics.append(
         Metric(
             "panorama.ncc",
-            pano_metrics.ncc(p_norm, aligned, covered),
+            abs(pano_metrics.ncc(p_norm, aligned, covered)),
             "1",
-            {"local_normalisation_m": DEFAULTS["local_normalisation_mm"] * 1e-3},
+            {
+                "local_normalisation_m": DEFAULTS["local_normalisation_mm"] * 1e-3,
+                # -1: the picture's contrast is the albedo's inverted (metal walls)
+                "polarity": polarity,
+            },
         )
     )
-    disp = pano_metrics.patch_displacements(p_norm, covered, aligned)
+    disp = pano_metrics.patch_displacements(p_norm, covered, aligned, polarity=polarity)
     if len(disp.d_row):
         m_per_row, m_per_col = 1 / px, info["perimeter_m"] / width
         mag = np.hypot(disp.d_row * m_per_row, disp.d_col * m_per_col)
@@ -281,8 +288,10 @@ def defect_metrics(truth: Truth, disp, shift, px: float, width: int, mag: np.nda
 
 
 def cost_metrics(run_json: dict) -> list[Metric]:
+    resumed = set(run_json.get("resumed_stages", []))
     out = [
-        Metric(f"cost.{k}_s", v, "s")
+        # A stage skipped on resume reports the time it took when it ran.
+        Metric(f"cost.{k}_s", v, "s", {"resumed": True} if k in resumed else {})
         for k, v in run_json.get("timings_s", {}).items()
         if k != "total"
     ]

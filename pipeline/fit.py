@@ -41,6 +41,29 @@ def image_up(rec: pycolmap.Reconstruction) -> np.ndarray:
     return -first.cam_from_world().rotation.matrix()[1]
 
 
+def measured_sizes(
+    pts: np.ndarray, path, section: str, size: float, conf: dict[str, Any]
+) -> list[dict[str, Any]]:
+    """Centre and size (diameter, or the larger side of a box) of free-size section fits."""
+    kwargs = {"radius": size / 2} if section == "round" else {"width": size, "height": size}
+    free = fit_sections(
+        pts,
+        path,
+        section,
+        conf["slice_sizes"] * size,
+        free_radius=True,
+        min_points=conf["min_points"],
+        **kwargs,
+    )
+    return [
+        {
+            "centre": f.centre.tolist(),
+            "size_m": 2 * f.radius if section == "round" else max(f.width, f.height),
+        }
+        for f in free
+    ]
+
+
 def main(conf: dict[str, Any], sparse: Path, inspection_json: Path, out_dir: Path) -> Path:
     out_dir = Path(out_dir)
     fit_json = out_dir / "fit.json"
@@ -73,6 +96,7 @@ def main(conf: dict[str, Any], sparse: Path, inspection_json: Path, out_dir: Pat
     )
     if not sections:
         raise InputError(f"{sparse}: no section could be fitted to {len(pts)} points")
+    measured = measured_sizes(pts, path, insp.section, insp.size, conf)
     spacing = conf["spacing_sizes"] * insp.size
     model = PipeModel.from_sections(sections, image_up(rec), spacing)
     # Reach from behind the first camera to the wall the last one sees ahead of it.
@@ -85,6 +109,8 @@ def main(conf: dict[str, Any], sparse: Path, inspection_json: Path, out_dir: Pat
             "size_m": size,
             "slice_length_m": conf["slice_sizes"] * insp.size,
             "sections": [s.to_json() for s in sections],
+            # Free-size fits of the same slices: the pipe's size as the model measures it.
+            "measured_sections": measured,
             "centreline": model.to_json(),
         },
     )

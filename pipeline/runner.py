@@ -15,6 +15,8 @@ import hashlib
 import logging
 import platform
 import resource
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from importlib import metadata as importlib_metadata
 from pathlib import Path
@@ -23,7 +25,8 @@ from typing import Any
 from . import fit, frames, mesh, scale, sfm, stitch, unwrap
 from .fileio import InputError, read_json, write_json
 from .observed import load_camera, load_inspection, observed_dir, video_path
-from .stage import conf_hash, timed
+from .stage import conf_hash
+from .stage import timed as stage_timed
 
 log = logging.getLogger(__name__)
 
@@ -100,6 +103,20 @@ def versions() -> dict[str, str]:
     }
 
 
+@contextmanager
+def stage_timer(
+    out: Path, name: str, timings: dict[str, float], old: dict[str, float], resumed: list[str]
+) -> Iterator[None]:
+    """Time a stage; one skipped as already done keeps the time it took when it ran."""
+    marker = out / f".{name}.done.json"
+    before = marker.stat().st_mtime_ns if marker.is_file() else None
+    with stage_timed(timings, name):
+        yield
+    if before is not None and marker.stat().st_mtime_ns == before and name in old:
+        timings[name] = old[name]
+        resumed.append(name)
+
+
 def peak_rss_bytes() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
@@ -124,20 +141,26 @@ def reconstruct(
         "status": "running",
         "timings_s": {},
     }
-    previous = out / "run.json"
+    previous, old = out / "run.json", {}
     if previous.is_file():
         old = read_json(previous, "a run.json")
         if old.get("input", {}).get("observed_hash") != record["input"]["observed_hash"]:
             raise InputError(f"{out}: holds a run of another input; use another run folder")
     write_json(out / "run.json", record)
     timings = record["timings_s"]
+    record["resumed_stages"] = []
+    old_timings = old.get("timings_s", {})
+
+    def timed(timings: dict[str, float], name: str):
+        return stage_timer(out, name, timings, old_timings, record["resumed_stages"])
+
     st = conf["stages"]
     inspection = observed / "inspection.json"
     try:
         with timed(timings, "frames"):
             frames.main(st["frames"], video, out)
         with timed(timings, "sfm"):
-            sfm.main(st["sfm"], out / "frames", observed / "camera.json", out)
+            sfm.main(st["sfm"], out / "frames", observed / "camera.json", out, video)
         info = read_json(out / "sfm.json", "sfm.json")
         if info.get("registered_fraction", 0.0) < conf["min_registered_fraction"]:
             raise RunFailed(

@@ -39,12 +39,17 @@ confs: dict[str, dict[str, Any]] = {
         "init_forward": 0.999,
         "init_min_angle_deg": 6.0,
         "first_octave": -1,
+        "fill_rounds": 2,
+        "fill_max_frames": 200,
     },
 }
 confs["sequential-global"] = {**confs["sequential-incremental"], "mapper": "global"}
 
 
-def _extract(conf: dict[str, Any], db: Path, frames: Path, camera: pycolmap.Camera) -> None:
+def _extract(
+    conf: dict[str, Any], db: Path, frames: Path, camera: pycolmap.Camera, names: list[str]
+) -> None:
+    """Features of the frames (only `names` when given: frames added to the database)."""
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = camera.model.name
     reader.camera_params = ",".join(f"{p:.10g}" for p in camera.params)
@@ -56,6 +61,7 @@ def _extract(conf: dict[str, Any], db: Path, frames: Path, camera: pycolmap.Came
     pycolmap.extract_features(
         db,
         frames,
+        image_names=names,
         camera_mode=pycolmap.CameraMode.SINGLE,
         reader_options=reader,
         extraction_options=extraction,
@@ -81,51 +87,124 @@ def _map(conf: dict[str, Any], db: Path, frames: Path, models: Path) -> dict:
     return pycolmap.incremental_mapping(db, frames, models, options=options)
 
 
-def main(conf: dict[str, Any], frames: Path, camera_json: Path, out_dir: Path) -> Path:
-    """Reconstruct the frames; the largest model (no scale yet) goes to `sfm/model`."""
+def gaps(all_names: list[str], model_of: dict[str, int], margin: int = 1) -> list[tuple]:
+    """Video-index ranges to fill: around every place where neighbouring extracted frames
+    do not lie in one model (a split between models, or frames in none), from `margin`
+    extracted frames before it to `margin` after."""
+    idx = sorted(int(Path(n).stem) for n in all_names)
+    label = [model_of.get(f"{k:06d}.png", -1) for k in idx]
+    out = []
+    for k in range(len(idx) - 1):
+        if label[k] != label[k + 1] or label[k] == -1:
+            lo = idx[max(0, k - margin)]
+            hi = idx[min(len(idx) - 1, k + 1 + margin)]
+            if out and lo <= out[-1][1]:
+                out[-1] = (out[-1][0], hi)
+            else:
+                out.append((lo, hi))
+    return out
+
+
+def fill_gaps(video: Path, frames: Path, ranges: list[tuple[int, int]], limit: int) -> list[str]:
+    """Write every video frame inside the ranges that is not extracted yet; their names."""
+    import av
+
+    from .fileio import write_image
+
+    wanted = {k for lo, hi in ranges for k in range(lo, hi + 1)}
+    wanted = {k for k in wanted if not (Path(frames) / f"{k:06d}.png").exists()}
+    wanted = set(sorted(wanted)[:limit])
+    added = []
+    with av.open(str(video)) as container:
+        for k, frame in enumerate(container.decode(video=0)):
+            if k in wanted:
+                write_image(Path(frames) / f"{k:06d}.png", frame.to_ndarray(format="rgb24"))
+                added.append(f"{k:06d}.png")
+            if wanted and k > max(wanted):
+                break
+    return added
+
+
+def main(
+    conf: dict[str, Any], frames: Path, camera_json: Path, out_dir: Path, video: Path | None = None
+) -> Path:
+    """Reconstruct the frames; the largest model (no scale yet) goes to `sfm/model`.
+
+    Where mapping leaves frames out (the model splits, or frames fail to register) and
+    the video is given, the video frames between the registered ones around each gap are
+    added, matched and mapping runs again (`fill_rounds` times at most): denser frames
+    where the scene is hard, as 000 and 001 advise for shaky footage.
+    """
     out_dir = Path(out_dir)
     sparse = out_dir / "sfm" / "model"
-    key = stage_key(NAME, conf, {"frames": frames, "camera": camera_json})
+    # The frames stage's record, not the folder: gap filling adds frames to the folder.
+    listing = Path(frames).parent / "frames.json"
+    inputs = {"frames": listing if listing.is_file() else frames, "camera": camera_json}
+    if video is not None:
+        inputs["video"] = video
+    key = stage_key(NAME, conf, inputs)
     if is_done(out_dir, NAME, key):
         log.info("sfm: done already")
         return sparse
     camera = load_camera(camera_json)
     work = out_dir / "sfm"
     shutil.rmtree(work, ignore_errors=True)
-    (work / "models").mkdir(parents=True)  # every model the mapper makes
     db = work / "database.db"
+    work.mkdir(parents=True)
     n_frames = len(list(Path(frames).glob("*.png")))
     if n_frames < 2:
         raise InputError(f"{frames}: {n_frames} frame(s); SfM needs at least 2")
-    timings: dict[str, float] = {}
-    with timed(timings, "extract"):
-        _extract(conf, db, frames, camera)
-    with timed(timings, "match"):
-        pairing = pycolmap.SequentialPairingOptions()
-        pairing.overlap = conf["overlap"]
-        pycolmap.match_sequential(db, pairing_options=pairing)
-    with timed(timings, "map"):
-        models = _map(conf, db, frames, work / "models")
-    sizes = sorted(((rec.num_reg_images(), i) for i, rec in models.items()), reverse=True)
+    timings: dict[str, float] = {"extract": 0.0, "match": 0.0, "map": 0.0}
+    filled: list[str] = []
+    new_names: list[str] = []
+    for round_ in range(conf["fill_rounds"] + 1):
+        with timed(timings, "_step"):
+            _extract(conf, db, frames, camera, new_names)
+        timings["extract"] += timings.pop("_step")
+        with timed(timings, "_step"):
+            pairing = pycolmap.SequentialPairingOptions()
+            pairing.overlap = conf["overlap"]
+            pycolmap.match_sequential(db, pairing_options=pairing)
+        timings["match"] += timings.pop("_step")
+        models_dir = work / f"models-{round_}"
+        models_dir.mkdir()
+        with timed(timings, "_step"):
+            models = _map(conf, db, frames, models_dir)
+        timings["map"] += timings.pop("_step")
+        names = sorted(p.name for p in Path(frames).glob("*.png"))
+        best = max(models.values(), key=lambda r: r.num_reg_images(), default=None)
+        model_of = {r.images[i].name: m for m, r in models.items() for i in r.reg_image_ids()}
+        todo = gaps(names, model_of) if best else []
+        if not todo or video is None or round_ == conf["fill_rounds"]:
+            break
+        new_names = fill_gaps(video, frames, todo, conf["fill_max_frames"])
+        if not new_names:
+            break
+        filled += new_names
+        log.info(
+            "sfm: %d models %s; adding %d video frames in %d gap(s)",
+            len(models),
+            sorted((r.num_reg_images() for r in models.values()), reverse=True),
+            len(new_names),
+            len(todo),
+        )
+    n_frames = len(list(Path(frames).glob("*.png")))
+    sizes = sorted((r.num_reg_images() for r in models.values()), reverse=True)
     info: dict[str, Any] = {
         "frames": n_frames,
-        "models": [s for s, _ in sizes],
+        "models": sizes,
+        "filled_frames": filled,
         "timings_s": timings,
         "mapper": conf["mapper"],
     }
-    if not sizes:
+    if best is None:
         info.update(registered=[], registered_fraction=0.0)
         write_json(out_dir / "sfm.json", info)
         log.warning("sfm: no model could be built from %d frames", n_frames)
         mark_done(out_dir, NAME, key, {"registered": 0})
         return sparse
-    best = models[sizes[0][1]]
     if len(sizes) > 1:
-        log.warning(
-            "sfm: mapping split into %d models %s; keeping the largest",
-            len(sizes),
-            [s for s, _ in sizes],
-        )
+        log.warning("sfm: mapping split into %d models %s; keeping the largest", len(sizes), sizes)
     shutil.rmtree(sparse, ignore_errors=True)
     sparse.mkdir(parents=True)
     best.write(sparse)

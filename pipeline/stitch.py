@@ -4,6 +4,15 @@ The strips are already in the panorama's (s, θ) grid, so stitching is placement
 frame's s (001, Fig. 8) and a weighted average (001, 4.1). Exposure compensation: the
 gain of each strip against its predecessor from their overlap, chained, with the mean
 log gain held at zero.
+
+With `align` (BoreBench's addition) the placement is checked by the images themselves:
+each strip is matched against its next neighbours where they overlap (normalised
+cross-correlation, shifts in s and θ). Within a strip, s is metric — the wall is the
+fitted surface of known size — but strips are placed by their camera's s, which carries
+SfM's scale error. So the pairwise shifts grow with the strips' separation, d = b·Δs + c
+(c: a small matching bias common to all pairs), and the robust slope b is the panorama's
+scale error along s; `align` "scale" undoes it. `align` "pairs" instead solves one shift
+per strip by least squares, weakly tied to its SfM placement.
 """
 
 from __future__ import annotations
@@ -23,9 +32,22 @@ NAME = "stitch"
 confs: dict[str, dict[str, Any]] = {
     # extent "traversed": from the first camera to the last, as 001's panoramas span the
     # inserted length; "seen": everything any strip reached, ahead of the last camera too.
-    "weighted": {"exposure_compensation": True, "min_weight": 0.02, "extent": "traversed"},
-    "weighted-raw": {"exposure_compensation": False, "min_weight": 0.02, "extent": "traversed"},
+    # align: "scale", "pairs" or "none"; search in mm; gaps: strip i is matched with
+    # i + gap (far gaps measure the scale, near ones see the same wall alike); prior: the
+    # weight tying each strip to its SfM placement ("pairs" only).
+    "weighted": {
+        "exposure_compensation": True,
+        "min_weight": 0.02,
+        "extent": "traversed",
+        "align": "scale",
+        "align_search_mm": 2.0,
+        "align_gaps": [1, 2, 4, 8],
+        "align_window_mm": 60.0,
+        "align_prior": 0.05,
+    },
 }
+confs["weighted-sfm-only"] = {**confs["weighted"], "align": "none"}
+confs["weighted-pairs"] = {**confs["weighted"], "align": "pairs"}
 
 SRGB_GAMMA = 2.2  # blending and exposure ratios work on (approximately) linear intensities
 TO_LINEAR = ((np.arange(256, dtype=np.float32) / 255.0) ** SRGB_GAMMA).astype(np.float32)
@@ -77,6 +99,116 @@ def pair_gain(a: tuple[int, np.ndarray], b: tuple[int, np.ndarray]) -> float:
     return float(np.clip((w[ok] * la[ok]).sum() / max((w[ok] * lb[ok]).sum(), 1e-12), 0.25, 4))
 
 
+def normalised_strip(rgba: np.ndarray, sigma: float) -> np.ndarray:
+    """Local-contrast-normalised grey of a strip at half resolution (sigma in its pixels),
+    zero where it has little weight."""
+    import cv2
+
+    grey = _half(TO_LINEAR[rgba[..., :3]].mean(-1))
+    w = (_half((rgba[..., 3] > 64).astype(np.float32)) > 0.99).astype(np.float32)
+    norm = np.maximum(cv2.GaussianBlur(w, (0, 0), sigma), 1e-3)
+    mean = cv2.GaussianBlur(grey * w, (0, 0), sigma) / norm
+    var = cv2.GaussianBlur((grey - mean) ** 2 * w, (0, 0), sigma) / norm
+    return ((grey - mean) / np.sqrt(var + 1e-6) * w).astype(np.float32)
+
+
+def _half(x: np.ndarray) -> np.ndarray:
+    import cv2
+
+    return cv2.resize(x, (x.shape[1] // 2, x.shape[0] // 2), interpolation=cv2.INTER_AREA)
+
+
+def pair_offset(
+    a: tuple[int, np.ndarray], b: tuple[int, np.ndarray], search: int
+) -> tuple[float, float, float] | None:
+    """Shift (rows, columns, in full-resolution pixels) that moves strip b onto strip a
+    from where their rows put it, and the match score.
+
+    Strips are (first row at full resolution, normalised half-resolution image); columns
+    wrap around the pipe; `search` is in half-resolution pixels. Sub-pixel peak.
+    """
+    import cv2
+
+    (ra, na), (rb, nb) = a, b
+    shift = (rb - ra) / 2  # b's half-resolution row k lies on a's row k + shift
+    k0 = int(np.floor(shift))
+    lo, hi = max(0, k0), min(len(na), k0 + len(nb))
+    if hi - lo < 4 * search:
+        return None
+    tmpl = nb[lo - k0 + search : hi - k0 - search]
+    region = np.concatenate([na[lo:hi, -search:], na[lo:hi], na[lo:hi, :search]], axis=1)
+    mask = (np.abs(tmpl) > 0).astype(np.float32)
+    if mask.mean() < 0.05:
+        return None
+    score = np.nan_to_num(cv2.matchTemplate(region, tmpl, cv2.TM_CCORR_NORMED, mask=mask))
+    r, c = np.unravel_index(int(np.argmax(score)), score.shape)
+    if not (0 < r < score.shape[0] - 1 and 0 < c < score.shape[1] - 1):
+        return None  # at the edge of the search: no trustworthy peak
+
+    def vertex(m, z, p):
+        den = m - 2 * z + p
+        return 0.0 if abs(den) < 1e-12 else 0.5 * (m - p) / den
+
+    dr = r + vertex(score[r - 1, c], score[r, c], score[r + 1, c]) - search - (shift - k0)
+    dc = c + vertex(score[r, c - 1], score[r, c], score[r, c + 1]) - search
+    return 2 * dr, 2 * dc, float(score[r, c])
+
+
+def fit_drift(sep: np.ndarray, d: np.ndarray, w: np.ndarray) -> tuple[float, float, np.ndarray]:
+    """Robust weighted line d = b·sep + c through pairwise shifts: (b, c, inliers).
+
+    Rounds of rejection beyond 3.5 median absolute deviations of the residual.
+    """
+    keep = np.ones(len(d), bool)
+    coef = np.zeros(2)
+    for _ in range(3):
+        a = np.c_[sep, np.ones_like(sep)][keep] * w[keep, None]
+        coef, *_ = np.linalg.lstsq(a, d[keep] * w[keep], rcond=None)
+        res = d - (coef[0] * sep + coef[1])
+        mad = np.median(np.abs(res[keep] - np.median(res[keep]))) + 1e-9
+        keep = np.abs(res) < 3.5 * 1.4826 * mad
+        if keep.sum() < 3:
+            break
+    return float(coef[0]), float(coef[1]), keep
+
+
+def drift_profile(
+    mid: np.ndarray, sep: np.ndarray, d: np.ndarray, w: np.ndarray, at: np.ndarray, window: float
+) -> np.ndarray:
+    """Local slope b(row) of pairwise shifts against separation (bias already removed),
+    from the pairs whose midpoint row lies within `window` rows; NaN where none."""
+    out = np.full(len(at), np.nan)
+    for k, row in enumerate(at):
+        m = np.abs(mid - row) < window
+        if m.sum() >= 10:
+            out[k] = (w[m] * sep[m] * d[m]).sum() / max((w[m] * sep[m] ** 2).sum(), 1e-12)
+    return out
+
+
+def integrate_drift(rows: np.ndarray, slope: np.ndarray) -> np.ndarray:
+    """Row shift at each (sorted) strip row: the integral of the local scale error."""
+    slope = np.interp(rows, rows[~np.isnan(slope)], slope[~np.isnan(slope)])
+    shift = np.concatenate([[0.0], np.cumsum(0.5 * (slope[1:] + slope[:-1]) * np.diff(rows))])
+    return shift - np.median(shift)
+
+
+def solve_offsets(pairs: list[tuple[int, int, float, float, float]], n: int, prior: float):
+    """Per-strip (row, column) shifts from pairwise ones: least squares on
+    δ_j − δ_i = d_ij (weighted by the match score), plus prior · δ_i = 0."""
+    out = np.zeros((n, 2))
+    if not pairs:
+        return out
+    a = np.zeros((len(pairs) + n, n))
+    rhs = np.zeros((len(pairs) + n, 2))
+    for k, (i, j, dr, dc, score) in enumerate(pairs):
+        w = max(score, 0.0)
+        a[k, i], a[k, j] = -w, w
+        rhs[k] = w * dr, w * dc
+    a[len(pairs) :] = prior * np.eye(n)
+    out, *_ = np.linalg.lstsq(a, rhs, rcond=None)
+    return out
+
+
 def chain_gains(pair_gains: list[float]) -> np.ndarray:
     """Gains of strips 0..n from the gains between neighbours.
 
@@ -90,6 +222,47 @@ def chain_gains(pair_gains: list[float]) -> np.ndarray:
     if len(log_g) > 2:
         log_g = log_g - np.polyval(np.polyfit(k, log_g, 1), k)
     return np.exp(log_g - log_g.mean())
+
+
+def strip_pairs(loaded: list, px_per_m: float, conf: dict[str, Any]) -> np.ndarray:
+    """Rows (i, j, row separation, d_row, d_col, score) of neighbour matches."""
+    norm = [(row0, normalised_strip(rgba, 1e-3 * px_per_m)) for row0, rgba in loaded]
+    search = max(3, int(round(conf["align_search_mm"] * 1e-3 * px_per_m / 2)))
+    pairs = []
+    for i in range(len(norm)):
+        for j in (i + g for g in conf["align_gaps"] if i + g < len(norm)):
+            found = pair_offset(norm[i], norm[j], search)
+            if found is not None and found[2] > 0.3:
+                pairs.append((i, j, norm[j][0] - norm[i][0], *found))
+    log.info("stitch: %d strip pairs matched for alignment", len(pairs))
+    return np.array(pairs, float).reshape(-1, 6)
+
+
+def align_strips(loaded: list, px_per_m: float, conf: dict[str, Any]) -> tuple[np.ndarray, dict]:
+    """Shifts (rows, columns) of each strip that make neighbouring strips agree."""
+    pairs = strip_pairs(loaded, px_per_m, conf)
+    n = len(loaded)
+    if conf["align"] == "pairs":
+        found = [(int(i), int(j), dr, dc, sc) for i, j, _, dr, dc, sc in pairs]
+        return solve_offsets(found, n, conf["align_prior"]), {"pairs": len(pairs)}
+    if len(pairs) < 10:
+        log.warning("stitch: only %d strip pairs matched, placement left to SfM", len(pairs))
+        return np.zeros((n, 2)), {"pairs": len(pairs)}
+    sep, w = pairs[:, 2], np.maximum(pairs[:, 5], 0.0)
+    b_row, c_row, keep = fit_drift(sep, pairs[:, 3], w)
+    rows = np.array([row0 for row0, _ in loaded], float)
+    info = {"pairs": len(pairs), "s_scale_correction": b_row, "pair_bias_px": c_row}
+    if conf["align_window_mm"]:
+        # The scale error varies along the pipe (local scale from noisy section fits).
+        mid = rows[pairs[:, 0].astype(int)] + 0.5 * sep
+        window = conf["align_window_mm"] * 1e-3 * px_per_m
+        k = keep & (sep > 0)
+        slope = drift_profile(mid[k], sep[k], pairs[k, 3] - c_row, w[k], rows, window)
+        if np.isfinite(slope).any():
+            info["local_s_scale_correction"] = np.nan_to_num(slope).tolist()
+            return np.c_[integrate_drift(rows, slope), np.zeros(n)], info
+    log.info("stitch: s scale corrected by %+.3f %% (pair bias %.2f px)", 100 * b_row, c_row)
+    return np.c_[b_row * (rows - np.median(rows)), np.zeros(n)], info
 
 
 def main(conf: dict[str, Any], strips_dir: Path, out_dir: Path) -> Path:
@@ -112,15 +285,21 @@ def main(conf: dict[str, Any], strips_dir: Path, out_dir: Path) -> Path:
             pair.append(pair_gain(prev, loaded[-1]))
         prev = loaded[-1]
     gains = chain_gains(pair) if conf["exposure_compensation"] else np.ones(len(loaded))
-    for (row0, rgba), g in zip(loaded, gains, strict=True):
-        blender.add(row0, rgba, float(g))
+    offsets, alignment = np.zeros((len(loaded), 2)), {}
+    if conf["align"] != "none" and len(loaded) > 1:
+        offsets, alignment = align_strips(loaded, info["px_per_m"], conf)
+    for (row0, rgba), g, (dr, dc) in zip(loaded, gains, offsets, strict=True):
+        row0 = int(round(row0 + dr))
+        if row0 < 0 or row0 + len(rgba) > height:
+            rgba = rgba[max(0, -row0) : height - row0]
+            row0 = max(row0, 0)
+        blender.add(row0, np.roll(rgba, int(round(dc)), axis=1), float(g))
     pano, covered = blender.result(conf["min_weight"])
     if conf["extent"] == "traversed" and strips:
-        s_cams = [rec["s_camera_m"] for rec in strips]
-        lo, hi = (
-            int(round(min(s_cams) * info["px_per_m"])),
-            int(round(max(s_cams) * info["px_per_m"])),
-        )
+        # Camera rows, moved with their strips by the alignment.
+        cam_rows = np.array([rec["s_camera_m"] for rec in strips]) * info["px_per_m"]
+        cam_rows += offsets[:, 0]
+        lo, hi = int(round(cam_rows.min())), int(round(cam_rows.max()))
         covered[:lo] = False
         covered[hi:] = False
     rows = np.flatnonzero(covered.any(axis=1))
@@ -142,6 +321,8 @@ def main(conf: dict[str, Any], strips_dir: Path, out_dir: Path) -> Path:
             "origin": "s from the start of the fitted pipe; θ = 0 toward the first frame's "
             "image top",
             "exposure_gains": gains.tolist(),
+            "alignment": {"mode": conf["align"], **alignment},
+            "alignment_offsets_px": offsets.tolist(),
         },
     )
     log.info("stitch: %d strips into %d x %d px", len(loaded), info["width_px"], r1 - r0)

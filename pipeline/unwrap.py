@@ -5,8 +5,11 @@ the frame with the camera model and pose, and takes the colour found there. The 
 runs from the camera's own cross-section to `ahead` in front of it (100 mm in 001 at
 15-20 mm bore: six diameters by default). Each strip pixel also gets the blending
 weight of the frame pixel it came from: 1 at the image centre, falling linearly to 0 at
-the edge of the image (the image circle for a fisheye). Strips are RGBA PNGs, the
-weight in their alpha channel — as 001 stores it in the transparency layer.
+the edge of the unwrapped image: along the strip, 1 in the middle of its s range and 0 at
+the camera's cross-section and at its far end (001, Fig. 7; `weight` "strip"), or — the
+alternative reading, `weight` "image" — by the frame pixel's distance from the principal
+point. Pixels the frame does not see weigh 0. Strips are RGBA PNGs, the weight in their
+alpha channel, as 001 stores it in the transparency layer.
 """
 
 from __future__ import annotations
@@ -31,17 +34,32 @@ NAME = "unwrap"
 confs: dict[str, dict[str, Any]] = {
     # ahead/near in pipe sizes; px_per_mm of the strips and panorama; grid_step: the
     # projection is computed every grid_step pixels and interpolated (it is smooth).
-    "paper": {"ahead_sizes": 6.0, "near_sizes": 0.0, "px_per_mm": 10.0, "grid_step": 4},
+    "paper": {
+        "ahead_sizes": 6.0,
+        "near_sizes": 0.0,
+        "px_per_mm": 10.0,
+        "grid_step": 4,
+        "weight": "strip",
+    },
 }
 
 
-def image_weight(camera: pycolmap.Camera, mask: np.ndarray | None) -> np.ndarray:
-    """Blending weight over the frame: 1 at the principal point, 0 at the image's edge."""
+def image_weight(camera: pycolmap.Camera, mask: np.ndarray | None, radial: bool = True):
+    """Weight over the frame: 1 at the principal point falling to 0 at the image's edge
+    (`radial`), else 1 wherever the frame shows anything; 0 outside the mask."""
     v, u = np.mgrid[0 : camera.height, 0 : camera.width] + 0.5
     r = np.hypot(u - camera.principal_point_x, v - camera.principal_point_y)
     lit = np.ones_like(r, bool) if mask is None else mask > 0
+    if not radial:
+        return lit.astype(np.float32)
     edge = r[lit].max() if lit.any() else r.max()
     return np.where(lit, np.clip(1.0 - r / edge, 0.0, 1.0), 0.0).astype(np.float32)
+
+
+def strip_weight(rows: int) -> np.ndarray:
+    """1 in the middle of a strip's rows, falling linearly to 0 at both ends."""
+    t = (np.arange(rows) + 0.5) / rows
+    return (1.0 - np.abs(2 * t - 1)).astype(np.float32)
 
 
 def strip_rows(s_cam: float, near: float, ahead: float, px_per_m: float) -> tuple[int, int]:
@@ -124,7 +142,8 @@ def main(
     rec = pycolmap.Reconstruction(str(sparse))
     camera = next(iter(rec.cameras.values()))
     mask_path = Path(frames).parent / "frames_mask.png"
-    weight = image_weight(camera, read_image(mask_path) if mask_path.exists() else None)
+    mask = read_image(mask_path) if mask_path.exists() else None
+    weight = image_weight(camera, mask, radial=conf["weight"] == "image")
     px = conf["px_per_mm"] * 1e3
     size = 2 * model.radius if model.section == "round" else max(model.width, model.height)
     width_px = int(round(model.perimeter * px))
@@ -141,7 +160,13 @@ def main(
             continue
         cfw = im.cam_from_world().matrix()
         mx, my = unwrap_maps(model, camera, cfw, rows, width_px, px, conf["grid_step"])
-        write_image(strips_dir / im.name, unwrap_frame(with_weight(image, weight), mx, my))
+        strip = unwrap_frame(with_weight(image, weight), mx, my)
+        if conf["weight"] == "strip":
+            tent = np.round(strip_weight(len(strip)) * 255).astype(np.uint16)
+            strip[..., 3] = (strip[..., 3].astype(np.uint16) * tent[:, None] // 255).astype(
+                np.uint8
+            )
+        write_image(strips_dir / im.name, strip)
         records.append({"name": im.name, "s_camera_m": s_cam, "row0": rows[0]})
     write_json(
         out_dir / "unwrap.json",

@@ -3,9 +3,11 @@
 Both images are in (s, θ) (DESIGN.md); the pipeline cannot know the truth's origin, so a
 global shift in s and θ is free. Images are compared after local contrast normalisation
 (subtract a local mean, divide by a local deviation) because the atlas is albedo and the
-panorama is lit by LEDs. The residual displacement field comes from block matching
-patches on a grid (normalised cross-correlation with a sub-pixel peak), with the median
-displacement — the best global shift — removed.
+panorama is lit by LEDs. Matching takes the largest |correlation|: on a metal the atlas
+(albedo) and the picture are of opposite polarity — bare metal is bright albedo but
+reflects the LEDs away from the lens, a dull oxide film is darker albedo but scatters
+light back. The residual displacement field comes from block matching patches on a grid
+(sub-pixel peak), with the median displacement — the best global shift — removed.
 """
 
 from __future__ import annotations
@@ -52,7 +54,7 @@ def _masked_match(search: np.ndarray, template: np.ndarray) -> np.ndarray:
     """Normalised correlation counting only the template's non-zero (covered) pixels."""
     mask = (np.abs(template) > 0).astype(np.float32)
     score = cv2.matchTemplate(search, template, cv2.TM_CCORR_NORMED, mask=mask)
-    return np.nan_to_num(score, nan=-1.0, posinf=-1.0, neginf=-1.0)
+    return np.nan_to_num(score, nan=0.0, posinf=0.0, neginf=0.0)
 
 
 def global_shift(pano: np.ndarray, atlas: np.ndarray, factor: int = 4) -> tuple[int, int, float]:
@@ -65,7 +67,7 @@ def global_shift(pano: np.ndarray, atlas: np.ndarray, factor: int = 4) -> tuple[
     margin = pano.shape[0]
     padded = np.pad(atlas, ((margin, margin), (0, 0)))
     p, a = _small(pano, factor), _small(padded, factor)
-    score = _masked_match(_wrap_columns(a, p.shape[1] - 1), p)
+    score = np.abs(_masked_match(_wrap_columns(a, p.shape[1] - 1), p))
     r, c = np.unravel_index(int(np.argmax(score)), score.shape)
     # Refine around the coarse peak at full resolution.
     r0, c0, pad = r * factor, c * factor, 2 * factor
@@ -73,8 +75,8 @@ def global_shift(pano: np.ndarray, atlas: np.ndarray, factor: int = 4) -> tuple[
     search = _wrap_columns(padded, pano.shape[1] + 2 * pad)
     search = np.roll(search, -(c0 - pad), axis=1)[lo:hi, : pano.shape[1] + 2 * pad]
     fine = _masked_match(search, pano)
-    fr, fc = np.unravel_index(int(np.argmax(fine)), fine.shape)
-    return int(lo + fr) - margin, int((c0 - pad + fc) % atlas.shape[1]), float(fine.max())
+    fr, fc = np.unravel_index(int(np.argmax(np.abs(fine))), fine.shape)
+    return int(lo + fr) - margin, int((c0 - pad + fc) % atlas.shape[1]), float(fine[fr, fc])
 
 
 def aligned_atlas(atlas: np.ndarray, shift: tuple[int, int], shape: tuple[int, int]) -> np.ndarray:
@@ -126,8 +128,10 @@ def patch_displacements(
     stride: int = 32,
     search: int = 10,
     min_peak: float = 0.5,
+    polarity: float = 1.0,
 ) -> Displacements:
-    """Block-match patches of the panorama in the aligned atlas (both normalised)."""
+    """Block-match patches of the panorama in the aligned atlas (both normalised);
+    `polarity` -1 matches a panorama whose contrast is the atlas's inverted."""
     out = {k: [] for k in ("rows", "cols", "d_row", "d_col", "peak")}
     h, w = pano.shape
     half = patch // 2
@@ -140,7 +144,7 @@ def patch_displacements(
             if mask[sl].mean() < 0.95 or pano[sl].std() < 0.3:
                 continue
             region = padded[r - half : r + half + 2 * search, c : c + patch + 2 * search]
-            score = cv2.matchTemplate(region, pano[sl], cv2.TM_CCOEFF_NORMED)
+            score = cv2.matchTemplate(region, pano[sl], cv2.TM_CCOEFF_NORMED) * polarity
             pr, pc = np.unravel_index(int(np.argmax(score)), score.shape)
             if score[pr, pc] < min_peak:
                 continue

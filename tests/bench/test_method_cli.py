@@ -61,6 +61,7 @@ def test_run_renders_reconstructs_and_scores(tiny_run):
     assert metrics["trajectory.registered_fraction"]["value"] > 0.8
     assert metrics["trajectory.ate_rmse_sim3"]["value"] < 0.002  # 2 mm in a 20 mm pipe
     assert metrics["surface.panorama_coverage"]["value"] > 0.5
+    assert metrics["fit.diameter_error"]["value"] < 0.05
     assert "trajectory.ate_rmse_sim3" in result.stdout and "mm" in result.stdout
 
 
@@ -70,8 +71,19 @@ def test_run_again_resumes_every_stage(tiny_run, tmp_path):
     shutil.copytree(out / "run", run)
     result = borebench("reconstruct", str(out / "dataset"), "-o", str(run))
     assert result.returncode == 0, result.stderr[-2000:]
-    timings = json.loads((run / "run.json").read_text())["timings_s"]
-    assert timings["sfm"] < 1.0  # skipped: same conf, same inputs
+    before = json.loads((out / "run" / "run.json").read_text())
+    after = json.loads((run / "run.json").read_text())
+    # Skipped (same conf, same inputs), keeping the time it took when it ran.
+    assert set(after["resumed_stages"]) == {
+        "frames",
+        "sfm",
+        "scale",
+        "fit",
+        "unwrap",
+        "stitch",
+        "mesh",
+    }
+    assert after["timings_s"]["sfm"] == before["timings_s"]["sfm"] > 0
 
 
 def test_score_refuses_a_dataset_without_truth(tiny_run, tmp_path):

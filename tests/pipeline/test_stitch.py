@@ -5,7 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.stitch import Blender, chain_gains, pair_gain
+from pipeline.stitch import (
+    Blender,
+    align_strips,
+    chain_gains,
+    confs,
+    fit_drift,
+    integrate_drift,
+    normalised_strip,
+    pair_gain,
+    pair_offset,
+)
 
 
 def test_weighted_average_of_overlapping_strips():
@@ -51,3 +61,64 @@ def test_chain_gains_keeps_flicker_but_removes_lighting_drift():
     assert gains[5] / np.median(gains) == pytest.approx(1 / 1.5, rel=0.05)
     assert np.exp(np.mean(np.log(gains))) == pytest.approx(1.0)
     assert np.std(np.log(np.delete(gains, 5))) < 0.05
+
+
+def _texture_strip(tex: np.ndarray, row0: int, rows: int, shift: float) -> np.ndarray:
+    """RGBA strip of `rows` rows of a texture starting at row0 + shift (sub-pixel)."""
+    import cv2
+
+    m = np.float32([[1, 0, 0], [0, 1, row0 + shift]])
+    grey = cv2.warpAffine(
+        tex, m, (tex.shape[1], rows), flags=cv2.INTER_CUBIC | cv2.WARP_INVERSE_MAP
+    )
+    rgb = np.clip(grey * 255, 0, 255).astype(np.uint8)
+    return np.dstack([np.repeat(rgb[..., None], 3, 2), np.full(grey.shape, 255, np.uint8)])
+
+
+@pytest.fixture(scope="module")
+def wall_texture() -> np.ndarray:
+    import cv2
+
+    rng = np.random.default_rng(3)
+    noise = rng.uniform(0, 1, (700, 160)).astype(np.float32)
+    return cv2.GaussianBlur(noise, (0, 0), 2.0) * 3 - 1
+
+
+def test_pair_offset_measures_a_known_shift(wall_texture):
+    a = (0, normalised_strip(_texture_strip(wall_texture, 0, 300, 0.0), 8.0))
+    # b claims to start at row 50 but really holds the wall from row 51.5
+    b = (50, normalised_strip(_texture_strip(wall_texture, 50, 300, 1.5), 8.0))
+    dr, dc, score = pair_offset(a, b, search=4)
+    assert dr == pytest.approx(1.5, abs=0.25) and dc == pytest.approx(0.0, abs=0.25)
+    assert score > 0.8
+
+
+def test_fit_drift_recovers_scale_and_bias_despite_outliers():
+    rng = np.random.default_rng(1)
+    sep = rng.uniform(20, 200, 400)
+    d = 0.003 * sep - 0.1 + rng.normal(0, 0.03, 400)
+    d[:20] = rng.uniform(-5, 5, 20)  # mismatches
+    b, c, keep = fit_drift(sep, d, np.ones_like(sep))
+    assert b == pytest.approx(0.003, rel=0.05) and c == pytest.approx(-0.1, abs=0.02)
+    assert not keep[:20].all()
+
+
+def test_scale_alignment_undoes_a_stretched_placement(wall_texture):
+    # Strips placed 0.5 % too far apart along s: each one's true start is row0 / 1.005.
+    loaded = [(r0, _texture_strip(wall_texture, 0, 250, r0 / 1.005)) for r0 in range(0, 420, 20)]
+    conf = {
+        **confs["weighted"],
+        "align_search_mm": 0.6,
+        "align_window_mm": 0.0,
+    }
+    offsets, info = align_strips(loaded, px_per_m=10_000.0, conf=conf)
+    assert info["s_scale_correction"] == pytest.approx(-0.005, rel=0.2)
+    rows = np.array([r0 for r0, _ in loaded], float)
+    placed = rows + offsets[:, 0]
+    assert np.ptp(placed - rows / 1.005) < 0.5  # a common shift is free
+
+
+def test_integrate_drift_of_a_constant_slope_is_a_line():
+    rows = np.arange(0.0, 1000.0, 10.0)
+    shift = integrate_drift(rows, np.full(len(rows), 0.002))
+    assert np.allclose(np.diff(shift), 0.02) and abs(np.median(shift)) < 1e-9
