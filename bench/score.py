@@ -28,7 +28,12 @@ log = logging.getLogger(__name__)
 DEFAULTS = {
     "coverage_tolerance_sizes": 0.05,  # a truth wall point is covered within 5 % of the size
     "rpe_segment_fraction": 0.1,  # RPE over a tenth of the path (at most 1 m)
-    "local_normalisation_mm": 2.0,  # contrast normalisation window for panorama matching
+    # Contrast normalisation window for panorama matching, and the neighbourhood (patches)
+    # of the displacement field's median filter: on the copper preset a panorama built
+    # from the true poses and surface measures 0.10 mm median displacement with these,
+    # 0.34 mm with a 2 mm window and no filter (docs/results-001.md).
+    "local_normalisation_mm": 1.0,
+    "displacement_median_patches": 3,
 }
 
 
@@ -253,11 +258,21 @@ def panorama_metrics(truth: Truth, run: Path, s_range, truth_area: float) -> tup
             },
         )
     )
-    disp = pano_metrics.patch_displacements(p_norm, covered, aligned, polarity=polarity)
+    k = DEFAULTS["displacement_median_patches"]
+    disp = pano_metrics.patch_displacements(
+        p_norm, covered, aligned, patch=48, stride=32, polarity=polarity
+    )
+    disp = pano_metrics.median_filtered(disp, 32, width, k)
     if len(disp.d_row):
         m_per_row, m_per_col = 1 / px, info["perimeter_m"] / width
         mag = np.hypot(disp.d_row * m_per_row, disp.d_col * m_per_col)
-        params = {"patches": len(mag), "patch_px": 48, "best_global_shift_removed": True}
+        params = {
+            "patches": len(mag),
+            "patch_px": 48,
+            "stride_px": 32,
+            "median_filter_patches": k,
+            "best_global_shift_removed": True,
+        }
         metrics += [
             Metric("panorama.displacement_median", float(np.median(mag)), "m", params),
             Metric("panorama.displacement_p95", float(np.percentile(mag, 95)), "m", params),

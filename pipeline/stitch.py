@@ -100,43 +100,40 @@ def pair_gain(a: tuple[int, np.ndarray], b: tuple[int, np.ndarray]) -> float:
 
 
 def normalised_strip(rgba: np.ndarray, sigma: float) -> np.ndarray:
-    """Local-contrast-normalised grey of a strip at half resolution (sigma in its pixels),
-    zero where it has little weight."""
+    """Local-contrast-normalised grey of a strip (sigma in pixels), zero where it has
+    little weight."""
     import cv2
 
-    grey = _half(TO_LINEAR[rgba[..., :3]].mean(-1))
-    w = (_half((rgba[..., 3] > 64).astype(np.float32)) > 0.99).astype(np.float32)
+    grey = TO_LINEAR[rgba[..., :3]].mean(-1)
+    w = (rgba[..., 3] > 64).astype(np.float32)
     norm = np.maximum(cv2.GaussianBlur(w, (0, 0), sigma), 1e-3)
     mean = cv2.GaussianBlur(grey * w, (0, 0), sigma) / norm
     var = cv2.GaussianBlur((grey - mean) ** 2 * w, (0, 0), sigma) / norm
     return ((grey - mean) / np.sqrt(var + 1e-6) * w).astype(np.float32)
 
 
-def _half(x: np.ndarray) -> np.ndarray:
-    import cv2
-
-    return cv2.resize(x, (x.shape[1] // 2, x.shape[0] // 2), interpolation=cv2.INTER_AREA)
-
-
 def pair_offset(
-    a: tuple[int, np.ndarray], b: tuple[int, np.ndarray], search: int
+    a: tuple[int, np.ndarray], b: tuple[int, np.ndarray], search: int, max_rows: int = 256
 ) -> tuple[float, float, float] | None:
-    """Shift (rows, columns, in full-resolution pixels) that moves strip b onto strip a
-    from where their rows put it, and the match score.
+    """Shift (rows, columns) that moves strip b onto strip a from where their rows put
+    it, and the match score.
 
-    Strips are (first row at full resolution, normalised half-resolution image); columns
-    wrap around the pipe; `search` is in half-resolution pixels. Sub-pixel peak.
+    Strips are (first row, normalised image); columns wrap around the pipe. At most
+    `max_rows` rows from the middle of the overlap are matched, at full resolution (at
+    half resolution the sub-pixel peak locks onto whole pixels and underestimates the
+    small shifts the scale error makes). Sub-pixel peak.
     """
     import cv2
 
     (ra, na), (rb, nb) = a, b
-    shift = (rb - ra) / 2  # b's half-resolution row k lies on a's row k + shift
-    k0 = int(np.floor(shift))
-    lo, hi = max(0, k0), min(len(na), k0 + len(nb))
-    if hi - lo < 4 * search:
+    lo, hi = max(ra, rb) + search, min(ra + len(na), rb + len(nb)) - search
+    if hi - lo < 2 * search:
         return None
-    tmpl = nb[lo - k0 + search : hi - k0 - search]
-    region = np.concatenate([na[lo:hi, -search:], na[lo:hi], na[lo:hi, :search]], axis=1)
+    mid = (lo + hi) // 2
+    lo, hi = max(lo, mid - max_rows // 2), min(hi, mid + max_rows // 2)
+    tmpl = nb[lo - rb : hi - rb]
+    band = na[lo - ra - search : hi - ra + search]
+    region = np.concatenate([band[:, -search:], band, band[:, :search]], axis=1)
     mask = (np.abs(tmpl) > 0).astype(np.float32)
     if mask.mean() < 0.05:
         return None
@@ -149,9 +146,9 @@ def pair_offset(
         den = m - 2 * z + p
         return 0.0 if abs(den) < 1e-12 else 0.5 * (m - p) / den
 
-    dr = r + vertex(score[r - 1, c], score[r, c], score[r + 1, c]) - search - (shift - k0)
+    dr = r + vertex(score[r - 1, c], score[r, c], score[r + 1, c]) - search
     dc = c + vertex(score[r, c - 1], score[r, c], score[r, c + 1]) - search
-    return 2 * dr, 2 * dc, float(score[r, c])
+    return float(dr), float(dc), float(score[r, c])
 
 
 def fit_drift(sep: np.ndarray, d: np.ndarray, w: np.ndarray) -> tuple[float, float, np.ndarray]:
@@ -226,8 +223,8 @@ def chain_gains(pair_gains: list[float]) -> np.ndarray:
 
 def strip_pairs(loaded: list, px_per_m: float, conf: dict[str, Any]) -> np.ndarray:
     """Rows (i, j, row separation, d_row, d_col, score) of neighbour matches."""
-    norm = [(row0, normalised_strip(rgba, 1e-3 * px_per_m)) for row0, rgba in loaded]
-    search = max(3, int(round(conf["align_search_mm"] * 1e-3 * px_per_m / 2)))
+    norm = [(row0, normalised_strip(rgba, 2e-3 * px_per_m)) for row0, rgba in loaded]
+    search = max(3, int(round(conf["align_search_mm"] * 1e-3 * px_per_m)))
     pairs = []
     for i in range(len(norm)):
         for j in (i + g for g in conf["align_gaps"] if i + g < len(norm)):

@@ -40,6 +40,7 @@ confs: dict[str, dict[str, Any]] = {
         "px_per_mm": 10.0,
         "grid_step": 4,
         "weight": "strip",
+        "weight_peak": 0.5,
     },
 }
 
@@ -56,10 +57,11 @@ def image_weight(camera: pycolmap.Camera, mask: np.ndarray | None, radial: bool 
     return np.where(lit, np.clip(1.0 - r / edge, 0.0, 1.0), 0.0).astype(np.float32)
 
 
-def strip_weight(rows: int) -> np.ndarray:
-    """1 in the middle of a strip's rows, falling linearly to 0 at both ends."""
+def strip_weight(rows: int, peak: float = 0.5) -> np.ndarray:
+    """Tent over a strip's rows: 0 at both ends, 1 at the fraction `peak` of its length
+    (0.5: the middle, as 001)."""
     t = (np.arange(rows) + 0.5) / rows
-    return (1.0 - np.abs(2 * t - 1)).astype(np.float32)
+    return np.minimum(t / peak, (1.0 - t) / (1.0 - peak)).clip(0, 1).astype(np.float32)
 
 
 def strip_rows(s_cam: float, near: float, ahead: float, px_per_m: float) -> tuple[int, int]:
@@ -162,7 +164,7 @@ def main(
         mx, my = unwrap_maps(model, camera, cfw, rows, width_px, px, conf["grid_step"])
         strip = unwrap_frame(with_weight(image, weight), mx, my)
         if conf["weight"] == "strip":
-            tent = np.round(strip_weight(len(strip)) * 255).astype(np.uint16)
+            tent = np.round(strip_weight(len(strip), conf["weight_peak"]) * 255).astype(np.uint16)
             strip[..., 3] = (strip[..., 3].astype(np.uint16) * tent[:, None] // 255).astype(
                 np.uint8
             )

@@ -161,6 +161,30 @@ def patch_displacements(
     return Displacements(**arr)
 
 
+def median_filtered(disp: Displacements, stride: int, width: int, k: int = 3) -> Displacements:
+    """The displacement field with each patch's value replaced by the median over its
+    k × k neighbourhood of patches (columns wrap around the pipe).
+
+    A panorama's geometric errors come from poses and the fitted surface and vary over
+    a strip's length; the matching noise of single patches (large on shiny, dimly lit
+    walls) does not, so the median keeps the first and suppresses the second."""
+    if not len(disp.rows):
+        return disp
+    ri = np.round(disp.rows / stride).astype(int)
+    ci = np.round(disp.cols / stride).astype(int)
+    n_cols = int(np.ceil(width / stride)) + 1
+    grid = np.full((2, ri.max() + 1, n_cols), np.nan)
+    grid[0, ri, ci], grid[1, ri, ci] = disp.d_row, disp.d_col
+    h = k // 2
+    out = np.empty((2, len(ri)))
+    for n, (r, c) in enumerate(zip(ri, ci, strict=True)):
+        window = grid[:, max(0, r - h) : r + h + 1][
+            :, :, [(c + j) % n_cols for j in range(-h, h + 1)]
+        ]
+        out[:, n] = np.nanmedian(window.reshape(2, -1), axis=1)
+    return Displacements(disp.rows, disp.cols, out[0], out[1], disp.peak)
+
+
 def ncc(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
     """Zero-mean normalised cross-correlation of two images over a mask."""
     x, y = a[mask].astype(np.float64), b[mask].astype(np.float64)

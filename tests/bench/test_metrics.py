@@ -103,3 +103,15 @@ def test_displacement_field_of_a_known_stretch():
     assert np.abs(disp.d_row - expected).max() < 0.25
     assert np.abs(disp.d_col).max() < 0.25
     assert pm.ncc(pano, pano, mask) == pytest.approx(1.0)
+
+
+def test_median_filter_drops_a_lone_mismatch_but_keeps_a_smooth_field():
+    rows, cols = np.meshgrid(np.arange(16, 640, 32.0), np.arange(16, 320, 32.0), indexing="ij")
+    rows, cols = rows.ravel(), cols.ravel()
+    d_row = 0.002 * rows  # a slow stretch along s
+    d_col = np.zeros_like(rows)
+    d_row[50], d_col[50] = 9.0, -7.0  # one patch matched the wrong texture
+    disp = pm.Displacements(rows, cols, d_row.copy(), d_col.copy(), np.ones_like(rows))
+    out = pm.median_filtered(disp, stride=32, width=320, k=3)
+    assert abs(out.d_row[50] - 0.002 * rows[50]) < 0.1 and abs(out.d_col[50]) < 1e-9
+    assert np.abs(np.delete(out.d_row - 0.002 * rows, 50)).max() < 0.1
