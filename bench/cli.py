@@ -186,21 +186,29 @@ def _reconstruct(dataset: Path, method: str, out: Path):
 def score(
     dataset: Annotated[Path, typer.Argument(help="The dataset (with truth/) the run came from.")],
     run: Annotated[Path, typer.Argument(help="The run folder to score.")],
+    floor: Annotated[
+        bool,
+        typer.Option(
+            "--floor",
+            help="Also unwrap and stitch the run's frames with the true poses and surface "
+            "(into RUN/floor/) and report what the displacement metrics measure there.",
+        ),
+    ] = False,
     verbose: Annotated[bool, typer.Option("-v", "--verbose")] = False,
 ) -> None:
     """Score a run against the dataset's truth; writes RUN/scores.json and prints a table."""
     _setup_logging(verbose)
     try:
-        _score(dataset, run)
+        _score(dataset, run, floor)
     except _known_errors() as exc:
         _fail(exc)
 
 
-def _score(dataset: Path, run: Path) -> dict:
+def _score(dataset: Path, run: Path, floor: bool = False) -> dict:
     from .score import score_run, write_scores
 
     with err_console.status("scoring"):
-        scores = score_run(dataset, run)
+        scores = score_run(dataset, run, floor)
     write_scores(run / "scores.json", scores)
     console.print(scores_table(scores))
     return scores
@@ -213,9 +221,15 @@ def scores_table(scores: dict):
     table.add_column("metric")
     table.add_column("value", justify="right")
     table.add_column("unit")
+    floors = any("truth_pose_floor_m" in m["params"] for m in scores["metrics"])
+    if floors:
+        table.add_column("truth-pose floor", justify="right")
     for m in scores["metrics"]:
         value, unit = display(m["value"], m["unit"])
-        table.add_row(m["name"], value, unit)
+        row = [m["name"], value, unit]
+        if floors and "truth_pose_floor_m" in m["params"]:
+            row.append(display(m["params"]["truth_pose_floor_m"], m["unit"])[0])
+        table.add_row(*row)
     return table
 
 

@@ -274,8 +274,8 @@ def panorama_metrics(truth: Truth, run: Path, s_range, truth_area: float) -> tup
             "best_global_shift_removed": True,
         }
         metrics += [
-            Metric("panorama.displacement_median", float(np.median(mag)), "m", params),
-            Metric("panorama.displacement_p95", float(np.percentile(mag, 95)), "m", params),
+            Metric("panorama.displacement_median", float(np.median(mag)), "m", dict(params)),
+            Metric("panorama.displacement_p95", float(np.percentile(mag, 95)), "m", dict(params)),
         ]
         metrics += defect_metrics(truth, disp, (row, col), px, width, mag)
     return metrics, area
@@ -317,8 +317,27 @@ def cost_metrics(run_json: dict) -> list[Metric]:
     return out
 
 
-def score_run(dataset: Path, run: Path) -> dict[str, Any]:
-    """All metrics of a run folder against a dataset; returns the scores.json content."""
+def with_floor(truth: Truth, run: Path, found: list[Metric], s_range, truth_area: float) -> None:
+    """Add to the displacement metrics the value the truth-pose panorama scores (params
+    `truth_pose_floor_m`), or why it could not be made."""
+    from .floor import FloorUnavailable, truth_pose_panorama
+
+    targets = [m for m in found if m.name.startswith("panorama.displacement")]
+    try:
+        floor_run = truth_pose_panorama(truth, run)
+    except FloorUnavailable as exc:
+        for m in targets:
+            m.params["truth_pose_floor"] = f"unavailable: {exc}"
+        return
+    floor = {m.name: m.value for m in panorama_metrics(truth, floor_run, s_range, truth_area)[0]}
+    for m in targets:
+        if m.name in floor:
+            m.params["truth_pose_floor_m"] = floor[m.name]
+
+
+def score_run(dataset: Path, run: Path, floor: bool = False) -> dict[str, Any]:
+    """All metrics of a run folder against a dataset; returns the scores.json content.
+    With `floor`, the displacement metrics also carry their truth-pose floor."""
     dataset, run = Path(dataset), Path(run)
     truth = load_truth(dataset)
     run_json = _read(run / "run.json", "a run folder's run.json")
@@ -342,6 +361,8 @@ def score_run(dataset: Path, run: Path) -> dict[str, Any]:
         found, mesh_area = mesh_metrics(truth, run, sim, s_range, tau)
         metrics += found
     found, pano_area = panorama_metrics(truth, run, s_range, truth_area)
+    if floor and found:
+        with_floor(truth, run, found, s_range, truth_area)
     metrics += found
     if mesh_area and pano_area:
         metrics.append(

@@ -34,7 +34,9 @@ confs: dict[str, dict[str, Any]] = {
     # inserted length; "seen": everything any strip reached, ahead of the last camera too.
     # align: "scale", "pairs" or "none"; search in mm; gaps: strip i is matched with
     # i + gap (far gaps measure the scale, near ones see the same wall alike); prior: the
-    # weight tying each strip to its SfM placement ("pairs" only).
+    # weight tying each strip to its SfM placement ("pairs" only); window: the scale error
+    # is measured locally over this length of pipe (0: one for the whole panorama);
+    # min_pairs: fewer matched pairs leave the SfM placement alone.
     "weighted": {
         "exposure_compensation": True,
         "min_weight": 0.02,
@@ -43,6 +45,7 @@ confs: dict[str, dict[str, Any]] = {
         "align_search_mm": 2.0,
         "align_gaps": [1, 2, 4, 8],
         "align_window_mm": 60.0,
+        "align_min_pairs": 100,
         "align_prior": 0.05,
     },
 }
@@ -242,8 +245,10 @@ def align_strips(loaded: list, px_per_m: float, conf: dict[str, Any]) -> tuple[n
     if conf["align"] == "pairs":
         found = [(int(i), int(j), dr, dc, sc) for i, j, _, dr, dc, sc in pairs]
         return solve_offsets(found, n, conf["align_prior"]), {"pairs": len(pairs)}
-    if len(pairs) < 10:
-        log.warning("stitch: only %d strip pairs matched, placement left to SfM", len(pairs))
+    if len(pairs) < conf["align_min_pairs"]:
+        # Too few to tell a scale error from matching noise (the tiny preset's 14 pairs
+        # "found" +1.6 %).
+        log.info("stitch: only %d strip pairs matched, placement left to SfM", len(pairs))
         return np.zeros((n, 2)), {"pairs": len(pairs)}
     sep, w = pairs[:, 2], np.maximum(pairs[:, 5], 0.0)
     b_row, c_row, keep = fit_drift(sep, pairs[:, 3], w)

@@ -86,6 +86,20 @@ def test_run_again_resumes_every_stage(tiny_run, tmp_path):
     assert after["timings_s"]["sfm"] == before["timings_s"]["sfm"] > 0
 
 
+def test_floor_is_the_truth_pose_panorama_and_is_below_the_run(tiny_run, tmp_path):
+    out, _ = tiny_run
+    run = tmp_path / "floored"
+    shutil.copytree(out / "run", run)
+    result = borebench("score", str(out / "dataset"), str(run), "--floor")
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert (run / "floor" / "panorama.png").is_file() and "truth-pose floor" in result.stdout
+    scores = json.loads((run / "scores.json").read_text())
+    metric = {m["name"]: m for m in scores["metrics"]}["panorama.displacement_median"]
+    floor = metric["params"]["truth_pose_floor_m"]
+    # True poses and surface on a well-textured cement wall: nearly no displacement.
+    assert floor < 1e-4 and floor <= metric["value"]
+
+
 def test_score_refuses_a_dataset_without_truth(tiny_run, tmp_path):
     out, _ = tiny_run
     real = tmp_path / "real"

@@ -110,6 +110,7 @@ def test_scale_alignment_undoes_a_stretched_placement(wall_texture):
         **confs["weighted"],
         "align_search_mm": 0.6,
         "align_window_mm": 0.0,
+        "align_min_pairs": 10,
     }
     offsets, info = align_strips(loaded, px_per_m=10_000.0, conf=conf)
     assert info["s_scale_correction"] == pytest.approx(-0.005, rel=0.2)
