@@ -15,7 +15,7 @@ import numpy as np
 import pycolmap
 
 from .fileio import InputError, write_json
-from .fitting import extend_path, fit_sections, smooth_path
+from .fitting import extend_path, fit_sections, free_size_sections, smooth_path
 from .observed import load_inspection
 from .pipe_model import PipeModel
 from .scale import camera_path_points, model_points
@@ -45,23 +45,11 @@ def measured_sizes(
     pts: np.ndarray, path, section: str, size: float, conf: dict[str, Any]
 ) -> list[dict[str, Any]]:
     """Centre and size (diameter, or the larger side of a box) of free-size section fits."""
-    kwargs = {"radius": size / 2} if section == "round" else {"width": size, "height": size}
-    free = fit_sections(
-        pts,
-        path,
-        section,
-        conf["slice_sizes"] * size,
-        free_radius=True,
-        min_points=conf["min_points"],
-        **kwargs,
+    found, sizes = free_size_sections(
+        pts, path, section, size, conf["slice_sizes"], conf["min_points"]
     )
-    return [
-        {
-            "centre": f.centre.tolist(),
-            "size_m": 2 * f.radius if section == "round" else max(f.width, f.height),
-        }
-        for f in free
-    ]
+    pairs = zip(found, sizes, strict=True)
+    return [{"centre": f.centre.tolist(), "size_m": float(z)} for f, z in pairs]
 
 
 def main(conf: dict[str, Any], sparse: Path, inspection_json: Path, out_dir: Path) -> Path:

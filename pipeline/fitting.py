@@ -362,3 +362,29 @@ def fit_sections(
         prev_up = sec.up
         out.append(sec)
     return out
+
+
+def free_size_sections(
+    points: np.ndarray,
+    path: Path3,
+    section: str,
+    size: float,
+    slice_sizes: float,
+    min_points: int,
+) -> tuple[list[Section], np.ndarray]:
+    """Sections `slice_sizes` sizes long fitted with a free size (starting from `size`),
+    and each one's size: the diameter, or the larger side of a box."""
+    kwargs = {"radius": size / 2} if section == "round" else {"width": size, "height": size}
+    found = fit_sections(
+        points,
+        path,
+        section,
+        slice_sizes * size,
+        free_radius=True,
+        min_points=min_points,
+        **kwargs,
+    )
+    sizes = np.array(
+        [2 * f.radius if section == "round" else max(f.width, f.height) for f in found]
+    )
+    return found, sizes

@@ -18,7 +18,7 @@ import numpy as np
 import pycolmap
 
 from .fileio import InputError, write_json
-from .fitting import Path3, extend_path, fit_sections, smooth_path
+from .fitting import Path3, extend_path, free_size_sections, smooth_path
 from .observed import load_inspection
 from .stage import is_done, mark_done, stage_key
 
@@ -53,21 +53,11 @@ def measure_scale(rec: pycolmap.Reconstruction, section: str, size: float, conf:
     guess = 2 * float(np.median(np.linalg.norm(pts - near, axis=1)))
     # Continued past the ends: the wall ahead of the last camera is seen, and fitted too.
     path = extend_path(smooth_path(centres, spacing=guess / 2), before=guess, after=6 * guess)
-    kwargs = {"radius": guess / 2} if section == "round" else {"width": guess, "height": guess}
-    sections = fit_sections(
-        pts,
-        path,
-        section,
-        conf["slice_sizes"] * guess,
-        free_radius=True,
-        min_points=conf["min_points"],
-        **kwargs,
+    sections, fitted = free_size_sections(
+        pts, path, section, guess, conf["slice_sizes"], conf["min_points"]
     )
     if not sections:
         raise InputError("no section of the SfM points could be fitted for scale")
-    fitted = np.array(
-        [2 * s.radius if section == "round" else max(s.width, s.height) for s in sections]
-    )
     weights = np.array([s.n_points for s in sections], float)
     order = np.argsort(fitted)
     cum = np.cumsum(weights[order]) / weights.sum()
