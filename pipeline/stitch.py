@@ -84,35 +84,56 @@ class Blender:
         return np.clip(np.round(rgb), 0, 255).astype(np.uint8), covered
 
 
+def luminance(rgba: np.ndarray) -> np.ndarray:
+    """Approximately linear luminance of a strip (the sRGB grey, linearised)."""
+    import cv2
+
+    return TO_LINEAR[cv2.cvtColor(np.ascontiguousarray(rgba[..., :3]), cv2.COLOR_RGB2GRAY)]
+
+
 def pair_gain(a: tuple[int, np.ndarray], b: tuple[int, np.ndarray]) -> float:
     """Gain that brings strip b to strip a's exposure, from the rows they share.
 
     Each strip is (row0, RGBA uint8). Compared on linear luminance, weighted by both.
     """
-    (ra, sa), (rb, sb) = a, b
-    lo, hi = max(ra, rb), min(ra + len(sa), rb + len(sb))
+    return luminance_gain(
+        (a[0], luminance(a[1]), a[1][..., 3]), (b[0], luminance(b[1]), b[1][..., 3])
+    )
+
+
+def luminance_gain(a: tuple, b: tuple) -> float:
+    """pair_gain on strips given as (row0, linear luminance, alpha)."""
+    (ra, la, wa), (rb, lb, wb) = a, b
+    lo, hi = max(ra, rb), min(ra + len(la), rb + len(lb))
     if hi <= lo:
         return 1.0
-    pa, pb = sa[lo - ra : hi - ra], sb[lo - rb : hi - rb]
-    w = (pa[..., 3] / 255.0) * (pb[..., 3] / 255.0)
-    la, lb = TO_LINEAR[pa[..., :3]].mean(-1), TO_LINEAR[pb[..., :3]].mean(-1)
+    la, lb = la[lo - ra : hi - ra], lb[lo - rb : hi - rb]
+    w = wa[lo - ra : hi - ra] * (wb[lo - rb : hi - rb] / 255.0**2)
     ok = (w > 0.01) & (la < 0.98) & (lb < 0.98)  # saturated pixels say nothing of the gain
     if ok.sum() < 100:
         return 1.0
     return float(np.clip((w[ok] * la[ok]).sum() / max((w[ok] * lb[ok]).sum(), 1e-12), 0.25, 4))
 
 
-def normalised_strip(rgba: np.ndarray, sigma: float) -> np.ndarray:
-    """Local-contrast-normalised grey of a strip (sigma in pixels), zero where it has
-    little weight."""
+def _smooth(x: np.ndarray, sigma: float, factor: int = 4) -> np.ndarray:
+    """Gaussian blur of a smooth quantity, computed at 1/factor resolution (the local
+    statistics need no more; four times cheaper per axis)."""
     import cv2
 
-    grey = TO_LINEAR[rgba[..., :3]].mean(-1)
-    w = (rgba[..., 3] > 64).astype(np.float32)
-    norm = np.maximum(cv2.GaussianBlur(w, (0, 0), sigma), 1e-3)
-    mean = cv2.GaussianBlur(grey * w, (0, 0), sigma) / norm
-    var = cv2.GaussianBlur((grey - mean) ** 2 * w, (0, 0), sigma) / norm
-    return ((grey - mean) / np.sqrt(var + 1e-6) * w).astype(np.float32)
+    h, w = x.shape
+    small = cv2.resize(x, (max(1, w // factor), max(1, h // factor)), interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(small, (0, 0), sigma / factor)
+    return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+
+
+def normalised_strip(lum: np.ndarray, alpha: np.ndarray, sigma: float) -> np.ndarray:
+    """Local-contrast-normalised luminance of a strip (Gaussian window `sigma` pixels),
+    zero where it has little weight."""
+    w = (alpha > 64).astype(np.float32)
+    norm = np.maximum(_smooth(w, sigma), 1e-3)
+    mean = _smooth(lum * w, sigma) / norm
+    var = _smooth((lum - mean) ** 2 * w, sigma) / norm
+    return ((lum - mean) / np.sqrt(var + 1e-6) * w).astype(np.float32)
 
 
 def pair_offset(
@@ -225,8 +246,10 @@ def chain_gains(pair_gains: list[float]) -> np.ndarray:
 
 
 def strip_pairs(loaded: list, px_per_m: float, conf: dict[str, Any]) -> np.ndarray:
-    """Rows (i, j, row separation, d_row, d_col, score) of neighbour matches."""
-    norm = [(row0, normalised_strip(rgba, 2e-3 * px_per_m)) for row0, rgba in loaded]
+    """Rows (i, j, row separation, d_row, d_col, score) of neighbour matches; strips as
+    (row0, luminance, alpha)."""
+    sigma = 2e-3 * px_per_m
+    norm = [(row0, normalised_strip(lum, alpha, sigma)) for row0, lum, alpha in loaded]
     search = max(3, int(round(conf["align_search_mm"] * 1e-3 * px_per_m)))
     pairs = []
     for i in range(len(norm)):
@@ -239,7 +262,8 @@ def strip_pairs(loaded: list, px_per_m: float, conf: dict[str, Any]) -> np.ndarr
 
 
 def align_strips(loaded: list, px_per_m: float, conf: dict[str, Any]) -> tuple[np.ndarray, dict]:
-    """Shifts (rows, columns) of each strip that make neighbouring strips agree."""
+    """Shifts (rows, columns) of each strip, given as (row0, luminance, alpha), that make
+    neighbouring strips agree."""
     pairs = strip_pairs(loaded, px_per_m, conf)
     n = len(loaded)
     if conf["align"] == "pairs":
@@ -252,7 +276,7 @@ def align_strips(loaded: list, px_per_m: float, conf: dict[str, Any]) -> tuple[n
         return np.zeros((n, 2)), {"pairs": len(pairs)}
     sep, w = pairs[:, 2], np.maximum(pairs[:, 5], 0.0)
     b_row, c_row, keep = fit_drift(sep, pairs[:, 3], w)
-    rows = np.array([row0 for row0, _ in loaded], float)
+    rows = np.array([strip[0] for strip in loaded], float)
     info = {"pairs": len(pairs), "s_scale_correction": b_row, "pair_bias_px": c_row}
     if conf["align_window_mm"]:
         # The scale error varies along the pipe (local scale from noisy section fits).
@@ -278,18 +302,14 @@ def main(conf: dict[str, Any], strips_dir: Path, out_dir: Path) -> Path:
     strips = info["strips"]
     height = int(np.ceil(info["length_m"] * info["px_per_m"]))
     blender = Blender(height, info["width_px"])
-    prev, pair = None, []
-    loaded = []
-    for rec in strips:
-        rgba = read_image(Path(strips_dir) / rec["name"])
-        loaded.append((rec["row0"], rgba))
-        if conf["exposure_compensation"] and prev is not None:
-            pair.append(pair_gain(prev, loaded[-1]))
-        prev = loaded[-1]
-    gains = chain_gains(pair) if conf["exposure_compensation"] else np.ones(len(loaded))
+    loaded = [(rec["row0"], read_image(Path(strips_dir) / rec["name"])) for rec in strips]
+    lum = [(row0, luminance(rgba), rgba[..., 3]) for row0, rgba in loaded]
+    gains = np.ones(len(loaded))
+    if conf["exposure_compensation"] and len(loaded) > 1:
+        gains = chain_gains([luminance_gain(a, b) for a, b in zip(lum[:-1], lum[1:], strict=True)])
     offsets, alignment = np.zeros((len(loaded), 2)), {}
     if conf["align"] != "none" and len(loaded) > 1:
-        offsets, alignment = align_strips(loaded, info["px_per_m"], conf)
+        offsets, alignment = align_strips(lum, info["px_per_m"], conf)
     for (row0, rgba), g, (dr, dc) in zip(loaded, gains, offsets, strict=True):
         row0 = int(round(row0 + dr))
         if row0 < 0 or row0 + len(rgba) > height:

@@ -12,6 +12,7 @@ from pipeline.stitch import (
     confs,
     fit_drift,
     integrate_drift,
+    luminance,
     normalised_strip,
     pair_gain,
     pair_offset,
@@ -85,9 +86,12 @@ def wall_texture() -> np.ndarray:
 
 
 def test_pair_offset_measures_a_known_shift(wall_texture):
-    a = (0, normalised_strip(_texture_strip(wall_texture, 0, 300, 0.0), 8.0))
+    def norm(rgba):
+        return normalised_strip(luminance(rgba), rgba[..., 3], 8.0)
+
+    a = (0, norm(_texture_strip(wall_texture, 0, 300, 0.0)))
     # b claims to start at row 50 but really holds the wall from row 51.5
-    b = (50, normalised_strip(_texture_strip(wall_texture, 50, 300, 1.5), 8.0))
+    b = (50, norm(_texture_strip(wall_texture, 50, 300, 1.5)))
     dr, dc, score = pair_offset(a, b, search=4)
     assert dr == pytest.approx(1.5, abs=0.25) and dc == pytest.approx(0.0, abs=0.25)
     assert score > 0.8
@@ -112,7 +116,8 @@ def test_scale_alignment_undoes_a_stretched_placement(wall_texture):
         "align_window_mm": 0.0,
         "align_min_pairs": 10,
     }
-    offsets, info = align_strips(loaded, px_per_m=10_000.0, conf=conf)
+    strips = [(r0, luminance(rgba), rgba[..., 3]) for r0, rgba in loaded]
+    offsets, info = align_strips(strips, px_per_m=10_000.0, conf=conf)
     assert info["s_scale_correction"] == pytest.approx(-0.005, rel=0.2)
     rows = np.array([r0 for r0, _ in loaded], float)
     placed = rows + offsets[:, 0]
