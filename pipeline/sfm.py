@@ -28,7 +28,11 @@ confs: dict[str, dict[str, Any]] = {
     # 2D-3D inliers (COLMAP: 30); 15 bridges frames near the wall (copper preset: 23-50
     # inliers between neighbours). init_forward: the largest forward share of the motion
     # of an initial pair (COLMAP: 0.95, which refuses most pairs in a pipe), with a
-    # smaller least triangulation angle for it (6° instead of 16°).
+    # smaller least triangulation angle for it (6° instead of 16°). tri_min_angle_deg: the
+    # least angle to triangulate and keep a point (COLMAP: 1.5°); moving forward down a
+    # pipe, the wall ahead is seen under small angles, and at 1.5° the box-oil preset
+    # split into two models at its second bend (363 + 216 frames); at 0.75° with more
+    # registration trials (max_reg_trials, COLMAP: 3) it holds 560 of 562.
     "sequential-incremental": {
         "mapper": "incremental",
         "overlap": 10,
@@ -38,6 +42,8 @@ confs: dict[str, dict[str, Any]] = {
         "abs_pose_min_inliers": 15,
         "init_forward": 0.999,
         "init_min_angle_deg": 6.0,
+        "tri_min_angle_deg": 0.75,
+        "max_reg_trials": 6,
         "first_octave": -1,
         "fill_rounds": 2,
         "fill_max_frames": 200,
@@ -83,6 +89,9 @@ def _map(conf: dict[str, Any], db: Path, frames: Path, models: Path) -> dict:
     options.mapper.abs_pose_min_inlier_ratio = 0.1
     options.mapper.init_max_forward_motion = conf["init_forward"]
     options.mapper.init_min_tri_angle = conf["init_min_angle_deg"]
+    options.triangulation.min_angle = conf["tri_min_angle_deg"]
+    options.mapper.filter_min_tri_angle = conf["tri_min_angle_deg"]
+    options.mapper.max_reg_trials = conf["max_reg_trials"]
     options.random_seed = 0  # reproducible runs
     return pycolmap.incremental_mapping(db, frames, models, options=options)
 
