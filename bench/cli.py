@@ -24,7 +24,8 @@ app = typer.Typer(
     no_args_is_help=True,
     help="BoreBench: synthetic in-pipe inspection datasets with exact truth, and their scores.",
 )
-console = Console()
+# Piped output (logs, CI) keeps whole metric names instead of 80 columns of ellipses.
+console = Console(width=None if sys.stdout.isatty() else 200)
 err_console = Console(stderr=True)
 
 
@@ -281,6 +282,221 @@ def run(
         _fail(exc)
     if result.status != "complete":
         err_console.print(f"[bold red]run failed:[/] {result.reason}", soft_wrap=True)
+        raise typer.Exit(code=1)
+
+
+# --------------------------------------------------------------------------- sweeps
+
+
+def _bench_errors() -> tuple[type[BaseException], ...]:
+    from .gates import GateError
+    from .history import HistoryError
+    from .sweep import SweepError
+
+    return (*_known_errors(), SweepError, HistoryError, GateError)
+
+
+@app.command()
+def sweep(
+    matrix: Annotated[Path, typer.Argument(help="Matrix TOML: scenes × methods × seeds.")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="Sweep folder.")] = Path("sweep"),
+    history: Annotated[
+        Path | None, typer.Option(help="Results history (SQLite); default OUT/results.sqlite.")
+    ] = None,
+    name: Annotated[
+        str | None,
+        typer.Option(help="Sweep name in the history (default: the matrix's; e.g. nightly-DATE)."),
+    ] = None,
+    workers: Annotated[int, typer.Option(help="Jobs at once on the local pool.")] = 1,
+    scheduler: Annotated[
+        str | None, typer.Option(help="Dask scheduler address, e.g. tcp://HOST:8786.")
+    ] = None,
+    dask_workers: Annotated[
+        int | None, typer.Option(help="Start a local Dask cluster of N workers.")
+    ] = None,
+    verbose: Annotated[bool, typer.Option("-v", "--verbose")] = False,
+) -> None:
+    """Run a sweep: render (or reuse), reconstruct and score every job; a re-run skips the
+    jobs done. Exit 1 when any job failed."""
+    _setup_logging(verbose)
+    try:
+        from .sweep import load_matrix, run_sweep
+
+        spec = load_matrix(matrix)
+        if name:
+            spec = spec.model_copy(update={"name": name})
+        with Progress(
+            TextColumn("{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[state]}"),
+            TimeElapsedColumn(),
+            TextColumn("ETA"),
+            TimeRemainingColumn(),
+            console=err_console,
+        ) as bar:
+            task = bar.add_task(f"sweep {spec.name}", total=None, state="")
+
+            def show(p) -> None:
+                state = f"failed {p.failed} · running {p.running} · skipped {p.skipped}"
+                bar.update(
+                    task, total=p.total, completed=p.skipped + p.done + p.failed, state=state
+                )
+
+            result = run_sweep(
+                spec, out, history, workers, scheduler, dask_workers, on_progress=show
+            )
+            show(result)
+    except _bench_errors() as exc:
+        _fail(exc)
+    console.print(
+        f"sweep {spec.name}: {result.done} complete, {result.failed} failed, "
+        f"{result.skipped} done before; history {history or out / 'results.sqlite'}"
+    )
+    if result.failed:
+        raise typer.Exit(code=1)
+
+
+def _sweep_id(hist, name: str | None, db: Path) -> int:
+    from .history import HistoryError
+
+    found = hist.find_sweep(name) if name else hist.last_sweep()
+    if found is None:
+        raise HistoryError(f"{db}: no sweep {name!r}" if name else f"{db}: no sweep recorded")
+    return found
+
+
+def _rows_of(hist, sweep_id: int) -> list[dict]:
+    """Metric rows of a sweep, with one bare row for a job that has no metric (failed)."""
+    rows = hist.metrics(sweep_id)
+    seen = {(r["scene"], r["method"], r["seed"]) for r in rows}
+    for job in hist.jobs(sweep_id):
+        if (job["scene"], job["method"], job["seed"]) not in seen:
+            rows.append({**job, "name": None, "value": None})
+    return rows
+
+
+@app.command()
+def history(
+    db: Annotated[Path, typer.Argument(help="Results history (SQLite).")],
+    sweep_name: Annotated[
+        str | None, typer.Option("--sweep", help="A sweep by name (default: the last).")
+    ] = None,
+    metric: Annotated[
+        str | None, typer.Option(help="Show this metric over time instead of one sweep.")
+    ] = None,
+    scene: Annotated[str | None, typer.Option(help="With --metric: only this scene.")] = None,
+    method: Annotated[str | None, typer.Option(help="With --metric: only this method.")] = None,
+    export: Annotated[
+        Path | None, typer.Option(help="Write the sweep's metrics to FILE (.csv or .json).")
+    ] = None,
+) -> None:
+    """Query the results history: the last (or a named) sweep as a table, a metric over
+    time, or an export to CSV/JSON."""
+    from rich.table import Table
+
+    try:
+        from .history import History
+
+        if not db.is_file():
+            raise FileNotFoundError(f"{db}: no results history here")
+        with History(db) as hist:
+            if metric:
+                table = Table(title=f"{metric} over time")
+                for col in ("sweep", "started", "scene", "method", "seed", "commit", "value"):
+                    table.add_column(col)
+                for r in hist.metric_over_time(metric, scene, method):
+                    value = "-" if r["value"] is None else f"{r['value']:.6g}"
+                    commit = (r["git_commit"] or "")[:10]
+                    table.add_row(
+                        str(r["sweep"]),
+                        r["started"],
+                        r["scene"],
+                        r["method"],
+                        str(r["seed"]),
+                        commit,
+                        value,
+                    )
+                console.print(table)
+                return
+            sid = _sweep_id(hist, sweep_name, db)
+            if export:
+                fmt = export.suffix.lstrip(".").lower()
+                console.print(f"wrote {hist.export(sid, export, fmt)}")
+                return
+            table = Table(title=f"sweep {hist.sweep_name(sid)}")
+            for col in ("scene", "method", "seed", "status", "metric", "value", "unit"):
+                table.add_column(col)
+            for r in _rows_of(hist, sid):
+                value, unit = ("", "") if r["name"] is None else display(r["value"], r["unit"])
+                status = r.get("status") or ""
+                if status == "failed" and r.get("reason"):
+                    status = f"failed: {r['reason']}"
+                table.add_row(
+                    r["scene"], r["method"], str(r["seed"]), status, r["name"] or "", value, unit
+                )
+            console.print(table)
+    except _bench_errors() as exc:
+        _fail(exc)
+
+
+@app.command()
+def gate(
+    db: Annotated[Path, typer.Argument(help="Results history (SQLite).")],
+    sweep_name: Annotated[
+        str | None, typer.Option("--sweep", help="A sweep by name (default: the last).")
+    ] = None,
+    gates: Annotated[Path, typer.Option(help="Absolute and relative rules.")] = Path(
+        __file__
+    ).with_name("gates.toml"),
+    baseline: Annotated[
+        Path | None, typer.Option(help="Baseline JSON for the relative rules.")
+    ] = None,
+    junit: Annotated[Path | None, typer.Option(help="Also write JUnit XML here.")] = None,
+    update_baseline: Annotated[
+        bool, typer.Option(help="Write this sweep's results as the new --baseline.")
+    ] = False,
+) -> None:
+    """Check a sweep against gates: a table of what passed and failed; exit 1 on any
+    failure. With --update-baseline, write the sweep as the new baseline instead."""
+    from rich.table import Table
+
+    try:
+        from .gates import (
+            evaluate,
+            load_gates,
+            outcome_table_rows,
+            read_baseline,
+            write_baseline,
+            write_junit,
+        )
+        from .history import History
+
+        if not db.is_file():
+            raise FileNotFoundError(f"{db}: no results history here")
+        with History(db) as hist:
+            rows = _rows_of(hist, _sweep_id(hist, sweep_name, db))
+        if update_baseline:
+            if baseline is None:
+                raise typer.BadParameter("--update-baseline needs --baseline FILE")
+            console.print(f"wrote baseline {write_baseline(rows, baseline)}")
+            return
+        absolute, relative = load_gates(gates)
+        base = read_baseline(baseline) if baseline else None
+        outcomes = evaluate(rows, absolute, relative, base)
+        if junit:
+            write_junit(outcomes, junit)
+    except _bench_errors() as exc:
+        _fail(exc)
+    table = Table(title=f"gates {gates.name}")
+    for col in ("scene", "method", "seed", "metric", "value", "reference", "verdict", "reason"):
+        table.add_column(col)
+    for row in outcome_table_rows(outcomes):
+        table.add_row(*row)
+    console.print(table)
+    failed = sum(not o.passed for o in outcomes)
+    console.print(f"{len(outcomes) - failed} passed, {failed} failed")
+    if failed:
         raise typer.Exit(code=1)
 
 

@@ -1,0 +1,76 @@
+"""Sweeps: matrix validation, and a real 2-worker Dask LocalCluster sweep of `tiny` with
+one job made to fail."""
+
+from __future__ import annotations
+
+import pytest
+
+from bench.history import History
+from bench.sweep import SweepError, expand, load_matrix, run_sweep
+from sim.spec import SCENES_DIR
+
+
+def write(path, text):
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(
+    "body, message",
+    [
+        ('name = "m"\nscenes = ["tiny"]\nmethods = ["videoscope-unwrap"]\ncolour = 1\n', "colour"),
+        ('name = "m"\nscenes = ["nowhere"]\nmethods = ["videoscope-unwrap"]\n', "scenes[0]"),
+        ('name = "m"\nscenes = ["tiny"]\nmethods = ["magic"]\n', "methods[0]: unknown method"),
+        ('name = "m"\nscenes = ["tiny"]\nmethods = ["videoscope-unwrap"]\nseeds = "1"\n', "seeds"),
+        ('name = "m"\nscenes = ["tiny"\n', "not valid TOML"),
+    ],
+)
+def test_bad_matrix_is_one_line_naming_file_and_field(tmp_path, body, message):
+    path = write(tmp_path / "matrix.toml", body)
+    with pytest.raises(SweepError) as err:
+        load_matrix(path)
+    assert str(err.value).startswith(str(path)) and message in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_matrix_expands_to_every_scene_method_and_seed(tmp_path):
+    path = write(
+        tmp_path / "m.toml",
+        'name = "m"\nscenes = ["tiny", "copper-15mm"]\nmethods = ["videoscope-unwrap"]\n'
+        "seeds = [1, 2, 3]\n[render]\nspp = 2\n",
+    )
+    jobs = expand(load_matrix(path))
+    assert len(jobs) == 6 and len({j.key for j in jobs}) == 6
+    assert all(j.render == {"spp": 2} for j in jobs)
+
+
+@pytest.mark.slow
+def test_dask_sweep_records_a_failure_and_resumes(tmp_path):
+    # A tiny pipe with two frames: it renders, but SfM cannot work with it.
+    broken = write(
+        tmp_path / "broken.toml",
+        (SCENES_DIR / "tiny.toml").read_text().replace('name = "tiny"', 'name = "broken"'),
+    )
+    text = broken.read_text()
+    assert "[render]" in text
+    broken.write_text(text.replace("[render]", "[render]\nframes = 2", 1))
+    matrix = load_matrix(
+        write(
+            tmp_path / "m.toml",
+            f'name = "dask-test"\nscenes = ["tiny", "{broken}"]\n'
+            'methods = ["videoscope-unwrap"]\nseeds = [7]\n[render]\nspp = 4\n',
+        )
+    )
+    out = tmp_path / "sweep"
+    first = run_sweep(matrix, out, dask_workers=2)
+    assert (first.done, first.failed) == (1, 1)
+    with History(out / "results.sqlite") as history:
+        sweep_id = history.find_sweep("dask-test")
+        jobs = {j["scene"]: j for j in history.jobs(sweep_id)}
+        assert jobs["tiny"]["status"] == "complete"
+        assert jobs[str(broken)]["status"] == "failed" and jobs[str(broken)]["reason"]
+        names = {m["name"] for m in history.metrics(sweep_id) if m["scene"] == "tiny"}
+        assert "surface.panorama_coverage" in names
+    # Again: the finished job is skipped, the failed one tried again (and fails again).
+    again = run_sweep(matrix, out, workers=1)
+    assert (again.skipped, again.done, again.failed) == (1, 0, 1)
