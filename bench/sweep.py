@@ -14,7 +14,6 @@ from __future__ import annotations
 import fcntl
 import json
 import logging
-import os
 import signal
 import socket
 import subprocess
@@ -379,7 +378,7 @@ def _run_dask(jobs, out: Path, retries, scheduler, dask_workers, record, progres
     cluster = None
     try:
         if scheduler:
-            client = Client(scheduler, timeout="10s")
+            client = Client(scheduler, timeout="5s")
         else:
             cluster = LocalCluster(
                 n_workers=dask_workers,
@@ -411,8 +410,3 @@ def _run_dask(jobs, out: Path, retries, scheduler, dask_workers, record, progres
         client.close()
         if cluster is not None:
             cluster.close()
-
-
-def environment_workers() -> int:
-    """Jobs at once on this machine: rendering and SfM use every core, so one per 4."""
-    return max(1, (os.cpu_count() or 1) // 4)

@@ -74,3 +74,12 @@ def test_dask_sweep_records_a_failure_and_resumes(tmp_path):
     # Again: the finished job is skipped, the failed one tried again (and fails again).
     again = run_sweep(matrix, out, workers=1)
     assert (again.skipped, again.done, again.failed) == (1, 0, 1)
+
+
+def test_unreachable_scheduler_is_one_line(tmp_path):
+    path = write(
+        tmp_path / "m.toml", 'name = "m"\nscenes = ["tiny"]\nmethods = ["videoscope-unwrap"]\n'
+    )
+    with pytest.raises(SweepError) as err:
+        run_sweep(load_matrix(path), tmp_path / "out", scheduler="tcp://127.0.0.1:9")
+    assert str(err.value).startswith("tcp://127.0.0.1:9: no Dask scheduler reachable")
