@@ -83,3 +83,50 @@ def test_unreachable_scheduler_is_one_line(tmp_path):
     with pytest.raises(SweepError) as err:
         run_sweep(load_matrix(path), tmp_path / "out", scheduler="tcp://127.0.0.1:9")
     assert str(err.value).startswith("tcp://127.0.0.1:9: no Dask scheduler reachable")
+
+
+@pytest.mark.slow
+def test_killing_a_dask_worker_loses_no_finished_result(tmp_path):
+    import os
+    import signal
+    import threading
+    import time
+
+    from distributed import Client, LocalCluster
+
+    matrix = load_matrix(
+        write(
+            tmp_path / "m.toml",
+            'name = "kill"\nscenes = ["tiny"]\nmethods = ["videoscope-unwrap"]\n'
+            "seeds = [7, 8, 9]\n[render]\nspp = 2\n",
+        )
+    )
+    out = tmp_path / "sweep"
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster:
+        result = {}
+        sweep = threading.Thread(
+            target=lambda: result.update(
+                p=run_sweep(matrix, out, scheduler=cluster.scheduler_address)
+            )
+        )
+        sweep.start()
+        db, first = out / "results.sqlite", None
+        deadline = time.monotonic() + 600
+        while first is None and time.monotonic() < deadline:
+            time.sleep(1)
+            if db.is_file():
+                with History(db) as history:
+                    sid = history.find_sweep("kill")
+                    jobs = history.jobs(sid) if sid else []
+                    first = jobs[0] if jobs else None
+        assert first is not None, "no job finished"
+        with Client(cluster) as client:
+            pids = client.run(os.getpid)
+        os.kill(next(iter(pids.values())), signal.SIGKILL)  # mid-sweep
+        sweep.join(timeout=900)
+        assert not sweep.is_alive()
+    progress = result["p"]
+    assert progress.done + progress.failed == 3
+    with History(db) as history:
+        jobs = {j["key"]: j for j in history.jobs(history.find_sweep("kill"))}
+    assert len(jobs) == 3 and jobs[first["key"]]["finished"] == first["finished"]
