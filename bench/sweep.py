@@ -317,7 +317,9 @@ def run_sweep(
             if on_progress:
                 on_progress(progress)
 
-        if scheduler or dask_workers:
+        if not jobs:
+            pass  # all done in an earlier run of this sweep
+        elif scheduler or dask_workers:
             _run_dask(jobs, out, matrix.retries, scheduler, dask_workers, record, progress)
         else:
             _run_local(jobs, out, matrix.retries, workers, record, progress)
