@@ -60,6 +60,8 @@ MIGRATIONS: dict[int, list[str]] = {
             attempts INTEGER NOT NULL DEFAULT 1,
             started TEXT,
             finished TEXT,
+            dataset_dir TEXT,  -- where the job's dataset and run folder are
+            run_dir TEXT,
             UNIQUE(sweep_id, key)
         )""",
         """CREATE TABLE metrics (
@@ -91,6 +93,8 @@ _JOB_OPTIONAL = (
     "reason",
     "started",
     "finished",
+    "dataset_dir",
+    "run_dir",
 )
 BUSY_TIMEOUT_MS = 30000
 

@@ -278,7 +278,26 @@ def panorama_metrics(truth: Truth, run: Path, s_range, truth_area: float) -> tup
             Metric("panorama.displacement_p95", float(np.percentile(mag, 95)), "m", dict(params)),
         ]
         metrics += defect_metrics(truth, disp, (row, col), px, width, mag)
+        write_heatmap(run / HEATMAP, disp, mag, p_norm.shape, 32)
     return metrics, area
+
+
+HEATMAP = "panorama_displacement.png"  # the displacement field on the unwrapped wall
+
+
+def write_heatmap(path: Path, disp, mag: np.ndarray, shape, stride: int, full_mm: float = 1.0):
+    """The displacement magnitude of each matched patch as a colour map over the panorama's
+    (s, θ) grid, one cell per patch: black where no patch matched, brightest at full_mm."""
+    import cv2
+
+    from pipeline.fileio import write_image
+
+    grid = np.full((int(np.ceil(shape[0] / stride)), int(np.ceil(shape[1] / stride))), np.nan)
+    grid[(disp.rows // stride).astype(int), (disp.cols // stride).astype(int)] = mag * 1e3
+    level = np.clip(np.nan_to_num(grid / full_mm, nan=0.0), 0, 1)
+    bgr = cv2.applyColorMap(np.round(level * 255).astype(np.uint8), cv2.COLORMAP_INFERNO)
+    bgr[np.isnan(grid)] = 0
+    write_image(path, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
 
 
 def defect_metrics(truth: Truth, disp, shift, px: float, width: int, mag: np.ndarray):

@@ -207,6 +207,8 @@ def run_job(job: Job, sweep_dir: str) -> dict[str, Any]:
         "method": job.method,
         "seed": job.seed,
         "spec_hash": digest,
+        "dataset_dir": str(dataset),
+        "run_dir": str(run),
         "host": socket.gethostname(),
         "started": _iso(started),
     }
