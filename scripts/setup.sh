@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Install what BoreBench needs on this machine, once: system libraries (libLLVM >= 16 for
-# Dr.Jit's CPU backend, libusb for Open3D), a virtual environment in .venv, the package
-# and its test tools. Safe to run again: it only does what is missing or changed.
+# Dr.Jit's CPU backend, libusb for Open3D, Chromium for the report's browser test), a
+# virtual environment in .venv, the package and its test tools. Safe to run again: it only does what is missing or changed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -29,6 +29,7 @@ have_libusb() {
 missing=()
 have_llvm || missing+=(libllvm19)
 have_libusb || missing+=(libusb-1.0-0)
+command -v chromium >/dev/null || missing+=(chromium)
 if [ ${#missing[@]} -gt 0 ]; then
     if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
         say "installing ${missing[*]} (apt-get)"
@@ -41,6 +42,8 @@ if [ ${#missing[@]} -gt 0 ]; then
         say "Open3D needs the system library libusb-1.0 (Debian: apt-get install libusb-1.0-0)."
         say "Run this script as root, or ask an administrator to install it, then run it again."
         exit 1
+    elif ! command -v chromium >/dev/null; then
+        say "no chromium: the report's browser test will be skipped (Debian: apt-get install chromium)"
     fi
 fi
 
