@@ -186,7 +186,9 @@ def _reconstruct(dataset: Path, method: str, out: Path):
 @app.command()
 def score(
     dataset: Annotated[Path, typer.Argument(help="The dataset (with truth/) the run came from.")],
-    run: Annotated[Path, typer.Argument(help="The run folder to score.")],
+    run: Annotated[
+        Path | None, typer.Argument(help="The run folder to score (or give files below).")
+    ] = None,
     floor: Annotated[
         bool,
         typer.Option(
@@ -195,14 +197,72 @@ def score(
             "(into RUN/floor/) and report what the displacement metrics measure there.",
         ),
     ] = False,
+    trajectory: Annotated[
+        Path | None, typer.Option(help="Another tool's trajectory: TUM file or COLMAP model.")
+    ] = None,
+    cloud: Annotated[
+        Path | None, typer.Option(help="Another tool's point cloud or mesh (PLY).")
+    ] = None,
+    panorama: Annotated[
+        Path | None, typer.Option(help="Another tool's panorama PNG in our (s, θ) layout.")
+    ] = None,
+    panorama_json: Annotated[
+        Path | None, typer.Option(help="Its json (default: beside the PNG, same stem).")
+    ] = None,
+    method: Annotated[str, typer.Option(help="Name for the other tool's results.")] = "external",
+    out: Annotated[
+        Path | None, typer.Option("-o", "--out", help="Write the other tool's scores here.")
+    ] = None,
     verbose: Annotated[bool, typer.Option("-v", "--verbose")] = False,
 ) -> None:
-    """Score a run against the dataset's truth; writes RUN/scores.json and prints a table."""
+    """Score a run against the dataset's truth (writes RUN/scores.json), or files from any
+    other tool (--trajectory/--cloud/--panorama); prints a table."""
     _setup_logging(verbose)
+    external = any(x is not None for x in (trajectory, cloud, panorama))
     try:
-        _score(dataset, run, floor)
+        if run is not None and external:
+            raise typer.BadParameter("give a RUN folder or --trajectory/--cloud/--panorama")
+        if run is not None:
+            _score(dataset, run, floor)
+            return
+        from .external import score_external
+        from .score import write_scores
+
+        with err_console.status("scoring"):
+            scores = score_external(dataset, trajectory, cloud, panorama, panorama_json, method)
+        if out:
+            write_scores(out, scores)
+        console.print(scores_table(scores))
     except _known_errors() as exc:
         _fail(exc)
+
+
+@app.command()
+def export(
+    dataset: Annotated[Path, typer.Argument(help="A dataset.")],
+    fmt: Annotated[
+        str,
+        typer.Option(
+            "--format",
+            "-f",
+            help="images (the video's frames), colmap (frames + the nominal camera as "
+            "sparse/0/cameras.txt, camera 1), tum (the true trajectory).",
+        ),
+    ],
+    out: Annotated[Path, typer.Option("-o", "--out", help="Folder to write.")],
+    stride: Annotated[int, typer.Option(help="Every N-th frame (images, colmap).")] = 1,
+    overwrite: Annotated[bool, typer.Option(help="Replace a non-empty OUT.")] = False,
+    verbose: Annotated[bool, typer.Option("-v", "--verbose")] = False,
+) -> None:
+    """Write what other tools read from a dataset."""
+    _setup_logging(verbose)
+    try:
+        from .export import export_dataset
+
+        path = export_dataset(dataset, fmt, out, stride=stride, overwrite=overwrite)
+    except _known_errors() as exc:
+        _fail(exc)
+    console.print(f"[bold]export[/] {path}")
 
 
 def _score(dataset: Path, run: Path, floor: bool = False) -> dict:
@@ -291,9 +351,10 @@ def run(
 def _bench_errors() -> tuple[type[BaseException], ...]:
     from .gates import GateError
     from .history import HistoryError
+    from .report import ReportError
     from .sweep import SweepError
 
-    return (*_known_errors(), SweepError, HistoryError, GateError)
+    return (*_known_errors(), SweepError, HistoryError, GateError, ReportError)
 
 
 @app.command()
@@ -498,6 +559,28 @@ def gate(
     console.print(f"{len(outcomes) - failed} passed, {failed} failed")
     if failed:
         raise typer.Exit(code=1)
+
+
+@app.command()
+def report(
+    db: Annotated[Path, typer.Argument(help="Results history (SQLite).")],
+    out: Annotated[
+        Path, typer.Option("-o", "--out", help="Folder for index.html and img/.")
+    ] = Path("report"),
+    sweep_name: Annotated[
+        str | None, typer.Option("--sweep", help="A sweep by name (default: the last).")
+    ] = None,
+) -> None:
+    """A static HTML page of a sweep: metrics per scene and method in mm, trends over the
+    history, panoramas beside the truth atlas with their error heatmaps, failed jobs."""
+    try:
+        from .report import build_report
+
+        with err_console.status("building the report"):
+            index = build_report(db, out, sweep=sweep_name)
+    except _bench_errors() as exc:
+        _fail(exc)
+    console.print(f"[bold]report[/] {index}")
 
 
 def main() -> None:  # pragma: no cover - console entry point for `python -m bench.cli`

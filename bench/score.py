@@ -164,6 +164,13 @@ def traversed_range(truth: Truth) -> tuple[float, float]:
     return float(s.min()), float(s.max())
 
 
+def traversed_wall(truth: Truth) -> tuple[tuple[float, float], float, float]:
+    """The traversed s range, the true wall area in it, and the coverage tolerance."""
+    s_range = traversed_range(truth)
+    area = wall_area(np.array(truth.centreline["s"]), truth.perimeters(), *s_range)
+    return s_range, area, DEFAULTS["coverage_tolerance_sizes"] * float(np.median(truth.sizes()))
+
+
 def truth_wall_points(truth: Truth, s0: float, s1: float, spacing: float) -> np.ndarray:
     vertices, triangles = truth.surface()
     pts = sample_mesh(vertices, triangles, spacing)
@@ -370,10 +377,8 @@ def score_run(dataset: Path, run: Path, floor: bool = False) -> dict[str, Any]:
         names, est = run_poses(run)
         traj, sim = trajectory_metrics(truth, names, est, sfm.get("frames", len(names)))
         metrics += traj
-    s_range = traversed_range(truth)
-    truth_area = wall_area(np.array(truth.centreline["s"]), truth.perimeters(), *s_range)
+    s_range, truth_area, tau = traversed_wall(truth)
     metrics.append(Metric("surface.truth_area", truth_area, "m^2", {"s_range_m": list(s_range)}))
-    tau = DEFAULTS["coverage_tolerance_sizes"] * float(np.median(truth.sizes()))
     mesh_area = pano_area = None
     if sim is not None:
         metrics += fit_metrics(truth, run, sim)

@@ -25,3 +25,16 @@ def variant() -> str:
 def tiny_dict() -> dict:
     """The `tiny` preset as a plain dict, to be modified by a test."""
     return copy.deepcopy(tomllib.loads((SCENES / "tiny.toml").read_text()))
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory) -> Path:
+    """The `tiny` preset rendered once per test session (4 spp), for tests that read a
+    complete dataset."""
+    from sim.render import render_dataset
+    from sim.spec import load_spec_source
+
+    spec, source = load_spec_source("tiny", spp=4)
+    out = tmp_path_factory.mktemp("tiny-dataset") / "tiny"
+    render_dataset(spec, out, source=source, overwrite=True)
+    return out

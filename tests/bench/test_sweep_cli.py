@@ -74,3 +74,58 @@ def test_unknown_history_file_is_one_line(tmp_path):
     result = borebench("history", str(tmp_path / "none.sqlite"))
     assert result.returncode == 1
     assert "none.sqlite" in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_report_of_the_quick_sweep_renders_in_chromium(quick, tmp_path):
+    import shutil
+
+    result = borebench("report", str(quick / "results.sqlite"), "-o", str(tmp_path / "rep"))
+    assert result.returncode == 0, result.stderr[-2000:]
+    index = tmp_path / "rep" / "index.html"
+    html = index.read_text()
+    assert "tiny" in html and "<svg" in html and "<img" in html
+    if shutil.which("chromium") is None:
+        pytest.skip("chromium not installed: run scripts/setup.sh")
+    dom = subprocess.run(
+        [
+            "chromium",
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            f"--user-data-dir={tmp_path / 'profile'}",
+            "--virtual-time-budget=5000",
+            "--dump-dom",
+            index.as_uri(),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    ).stdout
+    assert 'data-images-loaded="' in dom
+    loaded = dom.split('data-images-loaded="')[1].split('"')[0]
+    total = dom.split('data-images-total="')[1].split('"')[0]
+    assert int(loaded) == int(total) >= 2  # panorama and atlas thumbnails at least
+
+
+def test_export_then_score_the_files_of_another_tool(tiny_dataset, tmp_path):
+    made = borebench("export", str(tiny_dataset), "-f", "tum", "-o", str(tmp_path / "tum"))
+    assert made.returncode == 0, made.stderr[-2000:]
+    scored = borebench(
+        "score",
+        str(tiny_dataset),
+        "--trajectory",
+        str(tmp_path / "tum" / "trajectory.tum"),
+        "-o",
+        str(tmp_path / "scores.json"),
+    )
+    assert scored.returncode == 0, scored.stderr[-2000:]
+    metrics = {
+        m["name"]: m["value"] for m in json.loads((tmp_path / "scores.json").read_text())["metrics"]
+    }
+    assert metrics["trajectory.registered_fraction"] == 1.0
+    assert metrics["trajectory.ate_rmse_sim3"] < 1e-9
