@@ -29,6 +29,14 @@ console = Console(width=None if sys.stdout.isatty() else 200)
 err_console = Console(stderr=True)
 
 
+@app.callback()
+def _startup() -> None:
+    """Every command: a step of a sweep goes down with the worker that started it."""
+    from .sweep import die_with_parent
+
+    die_with_parent()
+
+
 def _known_errors() -> tuple[type[BaseException], ...]:
     """Errors a user can cause and fix: shown as one line, exit code 1."""
     from pipeline.fileio import InputError

@@ -14,7 +14,7 @@ from __future__ import annotations
 import fcntl
 import json
 import logging
-import signal
+import os
 import socket
 import subprocess
 import sys
@@ -32,6 +32,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 log = logging.getLogger(__name__)
 
 BOREBENCH = Path(sys.executable).with_name("borebench")
+DIE_WITH_PARENT = "BOREBENCH_DIE_WITH_PARENT"  # the parent's pid, for the CLI
 
 
 class SweepError(ValueError):
@@ -117,14 +118,22 @@ def expand(matrix: Matrix) -> list[Job]:
 # --------------------------------------------------------------------------- one job
 
 
-def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
-    """A step must not outlive the worker that started it (a killed Dask worker)."""
-    try:
-        import ctypes
+def die_with_parent() -> None:
+    """In a step started by a sweep: be killed when the process that started it dies.
 
-        ctypes.CDLL("libc.so.6").prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    Linux only (prctl PR_SET_PDEATHSIG); if the parent is already gone, exit now."""
+    import ctypes
+    import signal
+
+    want = os.environ.get(DIE_WITH_PARENT)
+    if not want or not sys.platform.startswith("linux"):
+        return
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)
     except OSError:
-        pass
+        return
+    if str(os.getppid()) != want:
+        os._exit(1)
 
 
 def _step(args: list[str], deadline: float, log_file: Path) -> tuple[bool, str]:
@@ -133,11 +142,12 @@ def _step(args: list[str], deadline: float, log_file: Path) -> tuple[bool, str]:
     if remaining <= 0:
         return False, "timed out"
     with open(log_file, "ab") as out:
+        # The step must not outlive the worker that started it (a killed Dask worker); the
+        # CLI arranges that itself (no preexec_fn: forking a threaded process for Python
+        # code can deadlock the child).
+        env = {**os.environ, DIE_WITH_PARENT: str(os.getpid())}
         proc = subprocess.Popen(
-            [str(BOREBENCH), *args],
-            stdout=out,
-            stderr=subprocess.STDOUT,
-            preexec_fn=_die_with_parent,
+            [str(BOREBENCH), *args], stdout=out, stderr=subprocess.STDOUT, env=env
         )
         try:
             rc = proc.wait(timeout=remaining)
