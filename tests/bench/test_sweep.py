@@ -130,3 +130,19 @@ def test_killing_a_dask_worker_loses_no_finished_result(tmp_path):
     with History(db) as history:
         jobs = {j["key"]: j for j in history.jobs(history.find_sweep("kill"))}
     assert len(jobs) == 3 and jobs[first["key"]]["finished"] == first["finished"]
+
+
+def test_a_job_past_its_deadline_is_recorded_as_timed_out(tmp_path):
+    matrix = load_matrix(
+        write(
+            tmp_path / "m.toml",
+            'name = "t"\nscenes = ["tiny"]\nmethods = ["videoscope-unwrap"]\nseeds = [7]\n'
+            "timeout_s = 2\n",
+        )
+    )
+    progress = run_sweep(matrix, tmp_path / "out")
+    assert (progress.done, progress.failed) == (0, 1)
+    with History(tmp_path / "out" / "results.sqlite") as history:
+        (job,) = history.jobs(history.find_sweep("t"))
+    assert job["status"] == "failed" and "timed out" in job["reason"]
+    assert job["attempts"] == 1  # a timeout would only repeat: not retried
