@@ -400,6 +400,24 @@ class History:
             raise HistoryError(f"{self.path}: no sweep with id {sweep_id}")
         return str(row[0])
 
+    def sweep_header(self, sweep_id: int) -> dict[str, Any]:
+        """name, started, git_commit and host of a sweep."""
+        with self._read() as conn:
+            row = conn.execute(
+                "SELECT name, started, git_commit, host FROM sweeps WHERE id = ?", (sweep_id,)
+            ).fetchone()
+        if row is None:
+            raise HistoryError(f"{self.path}: no sweep with id {sweep_id}")
+        return dict(row)
+
+    def metric_unit(self, name: str) -> str | None:
+        """The unit a metric is recorded in (None if it never was)."""
+        with self._read() as conn:
+            row = conn.execute(
+                "SELECT unit FROM metrics WHERE name = ? AND unit IS NOT NULL LIMIT 1", (name,)
+            ).fetchone()
+        return None if row is None else row[0]
+
     def jobs(self, sweep_id: int) -> list[dict]:
         """The sweep's jobs in recording order, JSON columns decoded."""
         rows = self.conn.execute("SELECT * FROM jobs WHERE sweep_id = ? ORDER BY id", (sweep_id,))
@@ -467,12 +485,12 @@ class History:
             text = buffer.getvalue()
         else:
             text = json.dumps({"sweep": name, "jobs": jobs, "metrics": metrics}, indent=2) + "\n"
-        _write_atomically(path, text)
+        write_text_atomically(path, text)
         log.info("exported sweep %r (%d metric rows) to %s", name, len(metrics), path)
         return path
 
 
-def _write_atomically(path: Path, text: str) -> None:
+def write_text_atomically(path: Path, text: str) -> None:
     """Write `text` to `path` so that a reader sees the old file or the whole new one."""
     # The temporary file lives in the target folder: os.replace is atomic only within one
     # file system.

@@ -22,7 +22,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .history import History, _write_atomically
+from .history import History, write_text_atomically
 
 log = logging.getLogger(__name__)
 
@@ -120,7 +120,7 @@ def build_report(
     figures = _figures(jobs, history_path, out_dir, img_dir)
     page = render_page(info, history_path, jobs, metrics, trends, figures)
     index = out_dir / "index.html"
-    _write_atomically(index, page)
+    write_text_atomically(index, page)
     log.info("report of sweep %r (%d jobs) written to %s", info.name, len(jobs), index)
     return index
 
@@ -134,10 +134,7 @@ def _sweep_id(hist: History, history_path: Path, name: str | None) -> int:
 
 
 def _sweep_info(hist: History, sweep_id: int) -> SweepInfo:
-    # History has no reader for a sweep's header; the columns are part of its schema.
-    row = hist.conn.execute(
-        "SELECT name, started, git_commit, host FROM sweeps WHERE id = ?", (sweep_id,)
-    ).fetchone()
+    row = hist.sweep_header(sweep_id)
     return SweepInfo(row["name"], row["started"], row["git_commit"], row["host"])
 
 
@@ -148,10 +145,7 @@ def _job_order(job: Mapping[str, Any]) -> tuple:
 
 def _trend(hist: History, name: str) -> tuple[str | None, list[dict]]:
     """(unit, rows) of one metric over the whole history."""
-    row = hist.conn.execute(
-        "SELECT unit FROM metrics WHERE name = ? AND unit IS NOT NULL LIMIT 1", (name,)
-    ).fetchone()
-    return (None if row is None else row[0]), hist.metric_over_time(name)
+    return hist.metric_unit(name), hist.metric_over_time(name)
 
 
 # --------------------------------------------------------------------------- values
