@@ -18,6 +18,8 @@ per strip by least squares, weakly tied to its SfM placement.
 from __future__ import annotations
 
 import logging
+from collections import deque
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -245,27 +247,48 @@ def chain_gains(pair_gains: list[float]) -> np.ndarray:
     return np.exp(log_g - log_g.mean())
 
 
-def strip_pairs(loaded: list, px_per_m: float, conf: dict[str, Any]) -> np.ndarray:
-    """Rows (i, j, row separation, d_row, d_col, score) of neighbour matches; strips as
-    (row0, luminance, alpha)."""
+def scan_strips(
+    strips: Iterable[tuple[int, np.ndarray, np.ndarray]],
+    px_per_m: float,
+    conf: dict[str, Any],
+    align: bool,
+) -> tuple[list[float], np.ndarray, np.ndarray]:
+    """One pass over the strips, given as (row0, luminance, alpha), holding only the last
+    few: the exposure gains between neighbours, the neighbour matches (rows i, j, row
+    separation, d_row, d_col, score) when `align`, and each strip's row0."""
     sigma = 2e-3 * px_per_m
-    norm = [(row0, normalised_strip(lum, alpha, sigma)) for row0, lum, alpha in loaded]
     search = max(3, int(round(conf["align_search_mm"] * 1e-3 * px_per_m)))
-    pairs = []
-    for i in range(len(norm)):
-        for j in (i + g for g in conf["align_gaps"] if i + g < len(norm)):
-            found = pair_offset(norm[i], norm[j], search)
-            if found is not None and found[2] > 0.3:
-                pairs.append((i, j, norm[j][0] - norm[i][0], *found))
-    log.info("stitch: %d strip pairs matched for alignment", len(pairs))
-    return np.array(pairs, float).reshape(-1, 6)
+    gaps = conf["align_gaps"] if align else []
+    recent: deque = deque(maxlen=max(gaps, default=0) + 1)  # (index, row0, lum, alpha, norm)
+    gains, pairs, rows = [], [], []
+    for i, (row0, lum, alpha) in enumerate(strips):
+        norm = normalised_strip(lum, alpha, sigma) if align else None
+        if recent:
+            gains.append(luminance_gain(recent[-1][1:4], (row0, lum, alpha)))
+        for j, row_j, _, _, norm_j in recent:
+            if i - j in gaps:
+                found = pair_offset((row_j, norm_j), (row0, norm), search)
+                if found is not None and found[2] > 0.3:
+                    pairs.append((j, i, row0 - row_j, *found))
+        recent.append((i, row0, lum, alpha, norm))
+        rows.append(row0)
+    if align:
+        log.info("stitch: %d strip pairs matched for alignment", len(pairs))
+    return gains, np.array(pairs, float).reshape(-1, 6), np.array(rows, float)
 
 
 def align_strips(loaded: list, px_per_m: float, conf: dict[str, Any]) -> tuple[np.ndarray, dict]:
     """Shifts (rows, columns) of each strip, given as (row0, luminance, alpha), that make
     neighbouring strips agree."""
-    pairs = strip_pairs(loaded, px_per_m, conf)
-    n = len(loaded)
+    _, pairs, rows = scan_strips(loaded, px_per_m, conf, align=True)
+    return offsets_from_pairs(pairs, rows, px_per_m, conf)
+
+
+def offsets_from_pairs(
+    pairs: np.ndarray, rows: np.ndarray, px_per_m: float, conf: dict[str, Any]
+) -> tuple[np.ndarray, dict]:
+    """Each strip's (rows, columns) shift from the neighbour matches (see module doc)."""
+    n = len(rows)
     if conf["align"] == "pairs":
         found = [(int(i), int(j), dr, dc, sc) for i, j, _, dr, dc, sc in pairs]
         return solve_offsets(found, n, conf["align_prior"]), {"pairs": len(pairs)}
@@ -276,7 +299,6 @@ def align_strips(loaded: list, px_per_m: float, conf: dict[str, Any]) -> tuple[n
         return np.zeros((n, 2)), {"pairs": len(pairs)}
     sep, w = pairs[:, 2], np.maximum(pairs[:, 5], 0.0)
     b_row, c_row, keep = fit_drift(sep, pairs[:, 3], w)
-    rows = np.array([strip[0] for strip in loaded], float)
     info = {"pairs": len(pairs), "s_scale_correction": b_row, "pair_bias_px": c_row}
     if conf["align_window_mm"]:
         # The scale error varies along the pipe (local scale from noisy section fits).
@@ -302,14 +324,23 @@ def main(conf: dict[str, Any], strips_dir: Path, out_dir: Path) -> Path:
     strips = info["strips"]
     height = int(np.ceil(info["length_m"] * info["px_per_m"]))
     blender = Blender(height, info["width_px"])
-    loaded = [(rec["row0"], read_image(Path(strips_dir) / rec["name"])) for rec in strips]
-    lum = [(row0, luminance(rgba), rgba[..., 3]) for row0, rgba in loaded]
-    gains = np.ones(len(loaded))
-    if conf["exposure_compensation"] and len(loaded) > 1:
-        gains = chain_gains([luminance_gain(a, b) for a, b in zip(lum[:-1], lum[1:], strict=True)])
-    offsets, alignment = np.zeros((len(loaded), 2)), {}
-    if conf["align"] != "none" and len(loaded) > 1:
-        offsets, alignment = align_strips(lum, info["px_per_m"], conf)
+
+    def read(rec: dict) -> np.ndarray:
+        return read_image(Path(strips_dir) / rec["name"])
+
+    # Two passes over the files, so that memory holds a few strips, not all of them
+    # (6.8 GB for the 1.83 m box-oil preset when it held all): gains and matches, then
+    # blending with them.
+    align = conf["align"] != "none" and len(strips) > 1
+    lums = ((rec["row0"], luminance(rgba), rgba[..., 3]) for rec in strips for rgba in [read(rec)])
+    pair_gains, pairs, rows = scan_strips(lums, info["px_per_m"], conf, align)
+    gains = np.ones(len(strips))
+    if conf["exposure_compensation"] and len(strips) > 1:
+        gains = chain_gains(pair_gains)
+    offsets, alignment = np.zeros((len(strips), 2)), {}
+    if align:
+        offsets, alignment = offsets_from_pairs(pairs, rows, info["px_per_m"], conf)
+    loaded = ((rec["row0"], read(rec)) for rec in strips)
     for (row0, rgba), g, (dr, dc) in zip(loaded, gains, offsets, strict=True):
         row0 = int(round(row0 + dr))
         if row0 < 0 or row0 + len(rgba) > height:
@@ -347,6 +378,6 @@ def main(conf: dict[str, Any], strips_dir: Path, out_dir: Path) -> Path:
             "alignment_offsets_px": offsets.tolist(),
         },
     )
-    log.info("stitch: %d strips into %d x %d px", len(loaded), info["width_px"], r1 - r0)
+    log.info("stitch: %d strips into %d x %d px", len(strips), info["width_px"], r1 - r0)
     mark_done(out_dir, NAME, key)
     return pano_path
