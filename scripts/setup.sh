@@ -29,7 +29,6 @@ have_libusb() {
 missing=()
 have_llvm || missing+=(libllvm19)
 have_libusb || missing+=(libusb-1.0-0)
-command -v chromium >/dev/null || missing+=(chromium)
 if [ ${#missing[@]} -gt 0 ]; then
     if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
         say "installing ${missing[*]} (apt-get)"
@@ -42,7 +41,18 @@ if [ ${#missing[@]} -gt 0 ]; then
         say "Open3D needs the system library libusb-1.0 (Debian: apt-get install libusb-1.0-0)."
         say "Run this script as root, or ask an administrator to install it, then run it again."
         exit 1
-    elif ! command -v chromium >/dev/null; then
+    fi
+fi
+# Chromium only serves the report's browser test: a failed install is said, not fatal.
+if ! command -v chromium >/dev/null; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+        say "installing chromium (apt-get), for the report's browser test"
+        export DEBIAN_FRONTEND=noninteractive
+        { apt-get install -y -qq --no-install-recommends chromium >/dev/null 2>&1 ||
+          { apt-get update -qq >/dev/null 2>&1 &&
+            apt-get install -y -qq --no-install-recommends chromium >/dev/null 2>&1; }; } ||
+            say "could not install chromium: the report's browser test will be skipped"
+    else
         say "no chromium: the report's browser test will be skipped (Debian: apt-get install chromium)"
     fi
 fi
