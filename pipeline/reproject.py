@@ -1,0 +1,170 @@
+"""Stage: equirectangular panoramas → nine perspective views each (000, 2.2 and Table 1).
+
+The panoramic sphere is covered by a cube: six 90° perspective faces. The face that
+shows the camera platform (or rope, or robot) repeats in every frame and would be
+matched with itself, so it is dropped; four more horizontal views turned 45° about the
+vertical add overlap between neighbours, and the down view is widened to 120° so that it
+overlaps every other view. Nine views per panorama, a rigid rig: `views.json` holds each
+view's PINHOLE camera and its rotation from the panorama camera, for rig SfM.
+
+Directions are in the panorama camera's frame as COLMAP's EQUIRECTANGULAR model has it
+(x right, y down, z at the image centre); the remap tables are computed once, through
+pycolmap's projection, and applied with cv2.remap, wrapping at the seam.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pycolmap
+
+from .fileio import InputError, read_image, write_image, write_json
+from .observed import load_camera
+from .stage import is_done, mark_done, stage_key
+
+log = logging.getLogger(__name__)
+
+NAME = "reproject"
+# Each view: forward direction and image-down direction in the panorama camera's frame.
+CUBE = {
+    "front": ((0, 0, 1), (0, 1, 0)),
+    "right": ((1, 0, 0), (0, 1, 0)),
+    "back": ((0, 0, -1), (0, 1, 0)),
+    "left": ((-1, 0, 0), (0, 1, 0)),
+    "up": ((0, -1, 0), (0, 0, 1)),
+    "down": ((0, 1, 0), (0, 0, -1)),
+}
+_S = math.sqrt(0.5)
+TURNED = {  # the cube turned 45° about the vertical: four more horizontal views
+    "front-right": ((_S, 0, _S), (0, 1, 0)),
+    "back-right": ((_S, 0, -_S), (0, 1, 0)),
+    "back-left": ((-_S, 0, -_S), (0, 1, 0)),
+    "front-left": ((-_S, 0, _S), (0, 1, 0)),
+}
+confs: dict[str, dict[str, Any]] = {
+    # size: view width = height in pixels; fov in degrees; drop: the platform's face.
+    "paper": {"size": 1024, "fov_deg": 90.0, "widen": {"down": 120.0}, "drop": "up"},
+}
+
+
+def view_rotation(forward, down) -> np.ndarray:
+    """view_from_cam rotation: rows are the view's x (right), y (down), z (forward)."""
+    z = np.asarray(forward, float) / np.linalg.norm(forward)
+    y = np.asarray(down, float) - np.dot(down, z) * z
+    y /= np.linalg.norm(y)
+    return np.stack([np.cross(y, z), y, z])
+
+
+def nine_views(conf: dict[str, Any]) -> dict[str, tuple[np.ndarray, float]]:
+    """name → (view_from_cam rotation, field of view in degrees) of the scheme."""
+    if conf["drop"] not in CUBE:
+        raise InputError(f"reproject: drop {conf['drop']!r} is not one of {sorted(CUBE)}")
+    out = {}
+    for name, (fwd, down) in {**CUBE, **TURNED}.items():
+        if name != conf["drop"]:
+            out[name] = (view_rotation(fwd, down), conf["widen"].get(name, conf["fov_deg"]))
+    return out
+
+
+def pinhole(size: int, fov_deg: float) -> pycolmap.Camera:
+    f = size / 2 / math.tan(math.radians(fov_deg) / 2)
+    return pycolmap.Camera(
+        model="PINHOLE", width=size, height=size, params=[f, f, size / 2, size / 2]
+    )
+
+
+def equirect_pixels(pano: pycolmap.Camera, dirs: np.ndarray) -> np.ndarray:
+    """COLMAP's EQUIRECTANGULAR projection of directions (N, 3) → pixels (N, 2).
+
+    Written out because pycolmap's img_from_cam gives NaN behind the camera (z < 0),
+    which a 360° camera sees; it agrees with pycolmap in front (tests)."""
+    x, y, z = dirs.T
+    lon = np.arctan2(x, z)
+    lat = np.arcsin(np.clip(y / np.linalg.norm(dirs, axis=1), -1, 1))
+    return np.stack(
+        [pano.width * (0.5 + lon / (2 * math.pi)), pano.height * (0.5 + lat / math.pi)], 1
+    )
+
+
+def view_maps(
+    pano: pycolmap.Camera, view: pycolmap.Camera, view_from_cam: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """cv2.remap tables (float32): for each view pixel, where it lies in the panorama."""
+    v, u = np.mgrid[0 : view.height, 0 : view.width] + 0.5
+    rays = view.cam_from_img(np.stack([u.ravel(), v.ravel()], 1))  # normalised (x, y)
+    dirs = np.c_[rays, np.ones(len(rays))] @ view_from_cam  # into the panorama camera
+    uv = equirect_pixels(pano, dirs)
+    # cv2.remap samples pixel centres at integers: shift by half a pixel.
+    mx = (uv[:, 0] - 0.5).reshape(view.height, view.width).astype(np.float32)
+    my = (uv[:, 1] - 0.5).reshape(view.height, view.width).astype(np.float32)
+    return mx, my
+
+
+PAD = 2  # columns wrapped around the seam on either side before remapping
+
+
+def remap_tables(maps: dict[str, tuple[np.ndarray, np.ndarray]]) -> dict[str, tuple]:
+    """The float maps as OpenCV's fixed-point tables (1/32 px), shifted for the padding:
+    about twice as fast to apply."""
+    import cv2
+
+    return {n: cv2.convertMaps(mx + PAD, my, cv2.CV_16SC2) for n, (mx, my) in maps.items()}
+
+
+def equirect_to_views(image: np.ndarray, tables: dict[str, tuple]) -> dict[str, np.ndarray]:
+    """The views of one panorama (tables from remap_tables); columns wrap around the
+    seam, rows clamp at the poles."""
+    import cv2
+
+    wrapped = cv2.copyMakeBorder(image, 0, 0, PAD, PAD, cv2.BORDER_WRAP)
+    return {
+        name: cv2.remap(wrapped, xy, frac, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        for name, (xy, frac) in tables.items()
+    }
+
+
+def main(conf: dict[str, Any], frames: Path, camera_json: Path, out_dir: Path) -> Path:
+    """Views of every extracted panorama into out_dir/views/<view>/<frame>.png, and
+    views.json (each view's camera and cam_from_rig rotation; the rig is the panorama
+    camera)."""
+    out_dir = Path(out_dir)
+    views_json = out_dir / "views.json"
+    key = stage_key(NAME, conf, {"frames": frames, "camera": camera_json})
+    if is_done(out_dir, NAME, key):
+        return views_json
+    pano = load_camera(camera_json)
+    if pano.model.name != "EQUIRECTANGULAR" or pano.width != 2 * pano.height:
+        raise InputError(f"{camera_json}: expected a 2:1 EQUIRECTANGULAR camera")
+    scheme = nine_views(conf)
+    cams = {name: pinhole(conf["size"], fov) for name, (_, fov) in scheme.items()}
+    maps = remap_tables({n: view_maps(pano, cams[n], rot) for n, (rot, _) in scheme.items()})
+    names = sorted(p.name for p in Path(frames).glob("*.png"))
+    for frame in names:
+        for view, image in equirect_to_views(read_image(Path(frames) / frame), maps).items():
+            (out_dir / "views" / view).mkdir(parents=True, exist_ok=True)
+            write_image(out_dir / "views" / view / frame, image)
+    write_json(
+        views_json,
+        {
+            "views": {
+                name: {
+                    "camera": {
+                        "model": "PINHOLE",
+                        "width": c.width,
+                        "height": c.height,
+                        "params": list(map(float, c.params)),
+                    },
+                    "cam_from_rig_rotation": scheme[name][0].tolist(),
+                }
+                for name, c in cams.items()
+            },
+            "frames": names,
+        },
+    )
+    log.info("reproject: %d panoramas into %d views each", len(names), len(scheme))
+    mark_done(out_dir, NAME, key, {"views": len(scheme), "frames": len(names)})
+    return views_json
