@@ -136,11 +136,11 @@ def die_with_parent() -> None:
         os._exit(1)
 
 
-def _step(args: list[str], deadline: float, log_file: Path) -> tuple[bool, str]:
-    """Run `borebench ARGS` until the deadline; (ok, reason)."""
+def _step(args: list[str], deadline: float, log_file: Path) -> tuple[bool, str, bool]:
+    """Run `borebench ARGS` until the deadline; (ok, reason, killed by a signal)."""
     remaining = deadline - time.monotonic()
     if remaining <= 0:
-        return False, "timed out"
+        return False, "timed out", False
     with open(log_file, "ab") as out:
         # The step must not outlive the worker that started it (a killed Dask worker); the
         # CLI arranges that itself (no preexec_fn: forking a threaded process for Python
@@ -154,14 +154,14 @@ def _step(args: list[str], deadline: float, log_file: Path) -> tuple[bool, str]:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
-            return False, f"timed out after {args[0]} ran past the job's deadline"
+            return False, f"timed out after {args[0]} ran past the job's deadline", False
     if rc == 0:
-        return True, ""
+        return True, "", False
     lines = [x for x in log_file.read_text(errors="replace").splitlines() if x.strip()]
     last = lines[-1].strip() if lines else ""
     if rc < 0:
-        return False, f"{args[0]} killed by signal {-rc}"
-    return False, f"{args[0]} failed (exit {rc}): {last[:300]}"
+        return False, f"{args[0]} killed by signal {-rc}", True
+    return False, f"{args[0]} failed (exit {rc}): {last[:300]}", False
 
 
 @contextmanager
@@ -222,19 +222,19 @@ def run_job(job: Job, sweep_dir: str) -> dict[str, Any]:
         "host": socket.gethostname(),
         "started": _iso(started),
     }
-    ok, reason = True, ""
+    ok, reason, killed = True, "", False
     with _locked(root / "datasets" / f".{dataset.name}.lock"):
         if not (dataset / "metadata.json").is_file():
-            ok, reason = _step(_render_args(job, dataset), deadline, log_file)
+            ok, reason, killed = _step(_render_args(job, dataset), deadline, log_file)
     if ok:
-        ok, reason = _step(
+        ok, reason, killed = _step(
             ["reconstruct", str(dataset), "--method", job.method, "-o", str(run)],
             deadline,
             log_file,
         )
     scores = None
     if ok:
-        ok, reason = _step(["score", str(dataset), str(run)], deadline, log_file)
+        ok, reason, killed = _step(["score", str(dataset), str(run)], deadline, log_file)
         if ok:
             scores = json.loads((run / "scores.json").read_text())
     run_json = _read_json(run / "run.json")
@@ -243,6 +243,7 @@ def run_job(job: Job, sweep_dir: str) -> dict[str, Any]:
     record.update(
         status="complete" if ok else "failed",
         reason=reason or None,
+        lost=killed,  # killed by a signal: may succeed when tried again
         conf_hash=run_json.get("conf_hash"),
         versions=run_json.get("versions"),
         timings={**run_json.get("timings_s", {}), "job": time.time() - started},
@@ -314,8 +315,9 @@ def run_sweep(
             matrix.name, matrix.model_dump(), git_commit=commit, host=socket.gethostname()
         )
         done = history.finished_keys(sweep_id)
-        jobs = [j for j in expand(matrix) if j.key not in done]
-        progress = Progress(total=len(expand(matrix)), skipped=len(expand(matrix)) - len(jobs))
+        every = expand(matrix)
+        jobs = [j for j in every if j.key not in done]
+        progress = Progress(total=len(every), skipped=len(every) - len(jobs))
         log.info("sweep %s: %d jobs, %d done already", matrix.name, progress.total, len(done))
 
         def record(result: dict[str, Any], attempts: int) -> None:
@@ -329,11 +331,9 @@ def run_sweep(
             if on_progress:
                 on_progress(progress)
 
-        if not jobs:
-            pass  # all done in an earlier run of this sweep
-        elif scheduler or dask_workers:
+        if jobs and (scheduler or dask_workers):
             _run_dask(jobs, out, matrix.retries, scheduler, dask_workers, record, progress)
-        else:
+        elif jobs:
             _run_local(jobs, out, matrix.retries, workers, record, progress)
     return progress
 
@@ -341,8 +341,7 @@ def run_sweep(
 def _retryable(result: dict[str, Any]) -> bool:
     """A lost process (killed, out of memory) may succeed again; a method's own failure
     or a timeout would only repeat."""
-    reason = result["job"].get("reason") or ""
-    return result["job"]["status"] == "failed" and "killed by signal" in reason
+    return result["job"]["status"] == "failed" and bool(result["job"].get("lost"))
 
 
 def _failed_record(job: Job, reason: str) -> dict[str, Any]:

@@ -12,6 +12,7 @@ light back. The residual displacement field comes from block matching patches on
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import cv2
@@ -175,14 +176,19 @@ def median_filtered(disp: Displacements, stride: int, width: int, k: int = 3) ->
     n_cols = int(np.ceil(width / stride)) + 1
     grid = np.full((2, ri.max() + 1, n_cols), np.nan)
     grid[0, ri, ci], grid[1, ri, ci] = disp.d_row, disp.d_col
-    h = k // 2
-    out = np.empty((2, len(ri)))
-    for n, (r, c) in enumerate(zip(ri, ci, strict=True)):
-        window = grid[:, max(0, r - h) : r + h + 1][
-            :, :, [(c + j) % n_cols for j in range(-h, h + 1)]
-        ]
-        out[:, n] = np.nanmedian(window.reshape(2, -1), axis=1)
-    return Displacements(disp.rows, disp.cols, out[0], out[1], disp.peak)
+    h, n_rows = k // 2, grid.shape[1]
+    # Every k × k neighbour as a shifted copy of the grid: NaN past the ends along s,
+    # wrapped around the pipe.
+    padded = np.pad(grid, ((0, 0), (h, h), (0, 0)), constant_values=np.nan)
+    shifted = [
+        np.roll(padded, -dc, axis=2)[:, h + dr : h + dr + n_rows]
+        for dr in range(-h, h + 1)
+        for dc in range(-h, h + 1)
+    ]
+    with warnings.catch_warnings():  # cells with no patch at all stay NaN, unread
+        warnings.simplefilter("ignore", RuntimeWarning)
+        median = np.nanmedian(np.stack(shifted), axis=0)
+    return Displacements(disp.rows, disp.cols, median[0, ri, ci], median[1, ri, ci], disp.peak)
 
 
 def ncc(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
