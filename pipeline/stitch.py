@@ -93,18 +93,11 @@ def luminance(rgba: np.ndarray) -> np.ndarray:
     return TO_LINEAR[cv2.cvtColor(np.ascontiguousarray(rgba[..., :3]), cv2.COLOR_RGB2GRAY)]
 
 
-def pair_gain(a: tuple[int, np.ndarray], b: tuple[int, np.ndarray]) -> float:
+def pair_gain(a: tuple, b: tuple) -> float:
     """Gain that brings strip b to strip a's exposure, from the rows they share.
 
-    Each strip is (row0, RGBA uint8). Compared on linear luminance, weighted by both.
+    Each strip is (row0, linear luminance, alpha); compared weighted by both alphas.
     """
-    return luminance_gain(
-        (a[0], luminance(a[1]), a[1][..., 3]), (b[0], luminance(b[1]), b[1][..., 3])
-    )
-
-
-def luminance_gain(a: tuple, b: tuple) -> float:
-    """pair_gain on strips given as (row0, linear luminance, alpha)."""
     (ra, la, wa), (rb, lb, wb) = a, b
     lo, hi = max(ra, rb), min(ra + len(la), rb + len(lb))
     if hi <= lo:
@@ -264,7 +257,7 @@ def scan_strips(
     for i, (row0, lum, alpha) in enumerate(strips):
         norm = normalised_strip(lum, alpha, sigma) if align else None
         if recent:
-            gains.append(luminance_gain(recent[-1][1:4], (row0, lum, alpha)))
+            gains.append(pair_gain(recent[-1][1:4], (row0, lum, alpha)))
         for j, row_j, _, _, norm_j in recent:
             if i - j in gaps:
                 found = pair_offset((row_j, norm_j), (row0, norm), search)

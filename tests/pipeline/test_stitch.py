@@ -50,8 +50,9 @@ def test_pair_gain_measures_exposure_in_the_overlap():
         return np.dstack([np.repeat(rgb[..., None], 3, 2), np.full((20, 30), 255, np.uint8)])
 
     a, b = strip(1.0), strip(0.5)  # b exposed half as much
-    assert pair_gain((0, a), (0, b)) == pytest.approx(2.0, rel=0.02)
-    assert pair_gain((0, a), (40, b)) == 1.0  # no overlap, no information
+    la, lb = (luminance(a), a[..., 3]), (luminance(b), b[..., 3])
+    assert pair_gain((0, *la), (0, *lb)) == pytest.approx(2.0, rel=0.02)
+    assert pair_gain((0, *la), (40, *lb)) == 1.0  # no overlap, no information
 
 
 def test_chain_gains_keeps_flicker_but_removes_lighting_drift():
