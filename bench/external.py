@@ -4,8 +4,8 @@ on our datasets: a trajectory, a point cloud or mesh, a panorama, each optional.
 The scores dict has score_run's schema and metric names. A trajectory (TUM file or COLMAP
 model) gives the trajectory.* metrics and the Sim(3) that takes it onto the truth; a cloud
 or mesh (PLY) is moved by that Sim(3) when a trajectory was given, else scored as given,
-and gives the geometry.* metrics (Tanks and Temples: accuracy = reconstruction → truth
-surface, completeness = truth wall → reconstruction, precision/recall/F-score at τ); a
+and gives the geometry.* metrics as a run's surface gets them (bench/geometry.py: ICP at τ,
+then accuracy, completeness, precision/recall/F-score at τ); a
 panorama PNG with its panorama.json gives the panorama metrics of score_run.
 """
 
@@ -23,7 +23,7 @@ import numpy as np
 
 import pipeline  # noqa: F401  (OpenCV before pycolmap: see pipeline/__init__.py)
 
-from .metrics.surface import distance_stats, fscore, mesh_area, point_to_mesh, sample_mesh
+from .metrics.surface import mesh_area
 from .metrics.trajectory import Similarity
 from .score import (
     Metric,
@@ -37,7 +37,6 @@ from .truth import ScoreError, Truth, load_truth, quat_to_matrix
 log = logging.getLogger(__name__)
 
 PANORAMA_FIELDS = ("px_per_m", "perimeter_m", "width_px", "s_start_m")
-MAX_SAMPLES = 2_000_000  # points sampled on an external mesh, at most
 
 
 class ExternalError(ScoreError):
@@ -206,52 +205,27 @@ def read_ply(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
 # --------------------------------------------------------------------------- metrics
 
 
-def _nearest_distance(query: np.ndarray, points: np.ndarray) -> np.ndarray:
-    from scipy.spatial import cKDTree
-
-    return cKDTree(points).query(query, workers=-1)[0]
-
-
 def geometry_metrics(
-    truth: Truth, path: Path, sim: Similarity | None, s_range, tau: float
+    truth: Truth, path: Path, sim: Similarity | None, s_range
 ) -> tuple[list[Metric], float | None]:
-    """geometry.* of a PLY cloud or mesh (and surface.mesh_area of a mesh); the mesh area."""
+    """geometry.* of a PLY cloud or mesh (and surface.mesh_area of a mesh); the mesh area.
+    Scored as a run's surface is (bench/geometry.py): the trajectory's Sim(3), ICP at τ."""
+    from .geometry import Surface, geometry_scores, mesh_surface
+
+    tau = truth.tolerance()
     vertices, triangles = read_ply(path)
-    alignment = "sim3 from the trajectory" if sim is not None else "none (as given)"
-    if sim is not None:
-        vertices = sim.apply(vertices)
     metrics: list[Metric] = []
     area = None
     if triangles is not None:
-        area = mesh_area(vertices, triangles)
+        area = mesh_area(sim.apply(vertices) if sim is not None else vertices, triangles)
+        alignment = "sim3 from the trajectory" if sim is not None else "none (as given)"
         metrics.append(Metric("surface.mesh_area", area, "m^2", {"alignment": alignment}))
-        spacing = max(tau / 4, float(np.sqrt(area / MAX_SAMPLES)))
-        points = sample_mesh(vertices, triangles, spacing)
-        kind = {"kind": "mesh", "sample_spacing_m": spacing}
+        surface = mesh_surface(vertices, triangles, tau / (sim.scale if sim is not None else 1.0))
     else:
-        points = vertices
-        kind = {"kind": "point cloud"}
-    true_v, true_t = truth.surface()
-    acc = point_to_mesh(points, true_v, true_t)
+        surface = Surface(vertices)
     wall = truth_wall_points(truth, *s_range, spacing=tau / 2)
-    if triangles is not None:
-        comp = point_to_mesh(wall, vertices, triangles)
-    else:
-        comp = _nearest_distance(wall, points)
-    params = {"alignment": alignment, "points": len(points), **kind}
-    a = distance_stats(acc)
-    f = fscore(acc, comp, tau)
-    wall_params = {"s_range_m": list(s_range), "wall_points": len(wall), "alignment": alignment}
-    tau_params = {"tau_m": tau, "alignment": alignment}
-    metrics += [
-        Metric("geometry.accuracy_mean", a["mean"], "m", dict(params)),
-        Metric("geometry.accuracy_median", a["median"], "m", dict(params)),
-        Metric("geometry.accuracy_p95", a["p95"], "m", dict(params)),
-        Metric("geometry.completeness_mean", float(comp.mean()), "m", wall_params),
-        Metric("geometry.precision", f["precision"], "1", dict(tau_params)),
-        Metric("geometry.recall", f["recall"], "1", dict(tau_params)),
-        Metric("geometry.fscore", f["fscore"], "1", dict(tau_params)),
-    ]
+    result = geometry_scores(truth, surface, wall, sim, tau)
+    metrics += [Metric(m["name"], m["value"], m["unit"], m["params"]) for m in result.metrics]
     return metrics, area
 
 
@@ -335,7 +309,7 @@ def score_external(
     metrics.append(Metric("surface.truth_area", truth_area, "m^2", {"s_range_m": list(s_range)}))
     mesh_area_m2 = pano_area = None
     if cloud is not None:
-        found, mesh_area_m2 = geometry_metrics(truth, Path(cloud), sim, s_range, tau)
+        found, mesh_area_m2 = geometry_metrics(truth, Path(cloud), sim, s_range)
         metrics += found
     if panorama is not None:
         info = Path(panorama_json) if panorama_json is not None else None

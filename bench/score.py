@@ -295,16 +295,13 @@ HEATMAP = "panorama_displacement.png"  # the displacement field on the unwrapped
 def write_heatmap(path: Path, disp, mag: np.ndarray, shape, stride: int, full_mm: float = 1.0):
     """The displacement magnitude of each matched patch as a colour map over the panorama's
     (s, θ) grid, one cell per patch: black where no patch matched, brightest at full_mm."""
-    import cv2
-
     from pipeline.fileio import write_image
+
+    from .heatmaps import heat_rgb
 
     grid = np.full((int(np.ceil(shape[0] / stride)), int(np.ceil(shape[1] / stride))), np.nan)
     grid[(disp.rows // stride).astype(int), (disp.cols // stride).astype(int)] = mag * 1e3
-    level = np.clip(np.nan_to_num(grid / full_mm, nan=0.0), 0, 1)
-    bgr = cv2.applyColorMap(np.round(level * 255).astype(np.uint8), cv2.COLORMAP_INFERNO)
-    bgr[np.isnan(grid)] = 0
-    write_image(path, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+    write_image(path, heat_rgb(grid, full_mm))
 
 
 def defect_metrics(truth: Truth, disp, shift, px: float, width: int, mag: np.ndarray):
@@ -326,6 +323,48 @@ def defect_metrics(truth: Truth, disp, shift, px: float, width: int, mag: np.nda
 
 
 # --------------------------------------------------------------------------- all
+
+
+# --------------------------------------------------------------------------- geometry
+
+
+def run_surface(run: Path, tau: float):
+    """What a run reconstructed, best first: its mesh, its dense cloud, else the points
+    of its sparse model (a method without dense stage is scored on what it has)."""
+    import pycolmap
+
+    from .external import read_ply
+    from .geometry import Surface, mesh_surface
+
+    for name in ("mesh.ply", "dense.ply"):
+        if (run / name).is_file():
+            vertices, triangles = read_ply(run / name)
+            if triangles is not None:
+                return mesh_surface(vertices, triangles, tau), name
+            return Surface(vertices), name
+    if (run / "sparse").is_dir():
+        rec = pycolmap.Reconstruction(str(run / "sparse"))
+        pts = np.array([p.xyz for p in rec.points3D.values()]).reshape(-1, 3)
+        if len(pts):
+            return Surface(pts, kind="sparse points"), "sparse"
+    return None, None
+
+
+def geometry_metrics(truth: Truth, run: Path, sim: Similarity, s_range) -> list[Metric]:
+    """geometry.* (Sim(3) from the trajectory, ICP at τ) and the heatmap on the wall."""
+    from .geometry import geometry_scores, write_heatmap
+
+    tau = truth.tolerance()
+    surface, source = run_surface(run, tau)
+    if surface is None:
+        return []
+    wall = truth_wall_points(truth, *s_range, spacing=tau / 2)
+    result = geometry_scores(truth, surface, wall, sim, tau)
+    write_heatmap(run / "geometry_heatmap.png", truth, result, s_range, tau)
+    return [
+        Metric(m["name"], m["value"], m["unit"], {**m["params"], "source": source})
+        for m in result.metrics
+    ]
 
 
 def cost_metrics(run_json: dict) -> list[Metric]:
@@ -384,6 +423,7 @@ def score_run(dataset: Path, run: Path, floor: bool = False) -> dict[str, Any]:
         metrics += fit_metrics(truth, run, sim)
         found, mesh_area = mesh_metrics(truth, run, sim, s_range, tau)
         metrics += found
+        metrics += geometry_metrics(truth, run, sim, s_range)
     found, pano_area = panorama_metrics(truth, run, s_range, truth_area)
     if floor and found:
         with_floor(truth, run, found, s_range, truth_area)

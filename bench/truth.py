@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -58,6 +58,8 @@ class Truth:
     centreline: dict
     atlas_info: dict
     defects: list[dict]
+    tolerance_m: float | None = None  # the scene spec's `tolerance`
+    _tree: object = field(default=None, repr=False, compare=False)
 
     @property
     def section(self) -> str:
@@ -76,14 +78,18 @@ class Truth:
         return np.maximum(np.array(c["widths"]), np.array(c["heights"]))
 
     def _nearest_sample(self, points: np.ndarray) -> np.ndarray:
-        pts = np.asarray(self.centreline["points"])
-        points = np.atleast_2d(points)
-        return np.concatenate(
-            [
-                np.argmin(np.linalg.norm(chunk[:, None] - pts[None], axis=2), axis=1)
-                for chunk in np.array_split(points, max(1, len(points) // 1024))
-            ]
-        )
+        from scipy.spatial import cKDTree
+
+        if self._tree is None:
+            self._tree = cKDTree(np.asarray(self.centreline["points"]))
+        return self._tree.query(np.atleast_2d(points), workers=-1)[1]
+
+    def nearest_centreline_points(self, points: np.ndarray) -> np.ndarray:
+        return np.asarray(self.centreline["points"])[self._nearest_sample(points)]
+
+    def tolerance(self) -> float:
+        """τ of the geometry scores: the scene's own, else 1 % of the pipe's size."""
+        return self.tolerance_m or 0.01 * float(np.median(self.sizes()))
 
     def project_to_centreline(self, points: np.ndarray) -> np.ndarray:
         """s of the nearest centreline sample for each point."""
@@ -123,6 +129,8 @@ def load_truth(dataset: Path) -> Truth:
         raise ScoreError(f"{dataset}: no truth/ folder (only a simulated dataset can be scored)")
     times, poses = read_tum(root / "trajectory.tum")
     defects = _json(root / "defects.json", "the dataset's defects")
+    meta = Path(dataset) / "metadata.json"
+    spec = json.loads(meta.read_text()).get("spec", {}) if meta.is_file() else {}
     return Truth(
         root,
         times,
@@ -130,4 +138,17 @@ def load_truth(dataset: Path) -> Truth:
         _json(root / "centreline.json", "the dataset's centreline"),
         _json(root / "atlas.json", "the atlas pixel mapping"),
         defects.get("defects", []),
+        _length(spec.get("tolerance"), meta),
     )
+
+
+def _length(value, source: Path) -> float | None:
+    """A length from a dataset's spec ("10 mm" or metres) in metres; None if unset."""
+    if value is None:
+        return None
+    from sim.units import parse_quantity
+
+    try:
+        return parse_quantity(value, "length")
+    except ValueError as exc:
+        raise ScoreError(f"{source}: field 'spec.tolerance': {exc}") from None

@@ -30,7 +30,7 @@ confs: dict[str, dict[str, Any]] = {
         "drop_blurred": True,
         "blur_ratio": 0.5,
     },
-    "smooth-360": {"stride": None, "per_second": 2.0, "drop_blurred": False, "blur_ratio": 0.5},
+    "smooth-360": {"stride": None, "per_second": 1.0, "drop_blurred": False, "blur_ratio": 0.5},
     "shaky-360": {"stride": None, "per_second": 8.0, "drop_blurred": True, "blur_ratio": 0.5},
 }
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +24,7 @@ import numpy as np
 import pycolmap
 
 from .fileio import InputError, read_image, write_image, write_json
-from .observed import load_camera
+from .observed import load_camera, load_inspection
 from .stage import is_done, mark_done, stage_key
 
 log = logging.getLogger(__name__)
@@ -46,9 +47,49 @@ TURNED = {  # the cube turned 45° about the vertical: four more horizontal view
     "front-left": ((-_S, 0, _S), (0, 1, 0)),
 }
 confs: dict[str, dict[str, Any]] = {
-    # size: view width = height in pixels; fov in degrees; drop: the platform's face.
-    "paper": {"size": 1024, "fov_deg": 90.0, "widen": {"down": 120.0}, "drop": "up"},
+    # size: view width = height in pixels ("auto": the panorama's own pixel density,
+    # a quarter of its width); fov in degrees; drop: the face that shows the platform;
+    # widen: the face widened to widen_deg. "auto" takes both from inspection.json: a
+    # shaft camera hangs from a rope (drop up, widen down the shaft); an axial camera on a
+    # pole has it behind (drop back), on a crawler below (drop down), and looks along
+    # the pipe (widen front).
+    "paper": {"size": "auto", "fov_deg": 90.0, "drop": "auto", "widen": "auto", "widen_deg": 120.0},
+    # The paper's CCTV-like baselines: one perspective only.
+    "side-view": {"size": "auto", "fov_deg": 90.0, "only": "side"},
+    "front-view": {"size": "auto", "fov_deg": 90.0, "only": "front"},
 }
+
+
+def platform_faces(mount: str, platform: str) -> tuple[str, str]:
+    """(dropped face, widened face) for a camera mount and what carries the camera."""
+    if mount == "transverse":
+        return ("down" if platform == "crawler" else "up"), "down"
+    return ("down" if platform == "crawler" else "back"), "front"
+
+
+def along_pipe_face(mount: str) -> str:
+    """The face that looks along the pipe: down a shaft, ahead in a pipe."""
+    return "down" if mount == "transverse" else "front"
+
+
+def side_face(mount: str) -> str:
+    """A face that looks at the wall across the pipe."""
+    return "front" if mount == "transverse" else "right"
+
+
+def resolve_scheme(conf: dict[str, Any], mount: str, platform: str) -> dict[str, Any]:
+    """The conf with "auto" and "only" turned into explicit faces for this probe."""
+    out = dict(conf)
+    if "only" in conf:
+        face = along_pipe_face(mount) if conf["only"] == "front" else side_face(mount)
+        out.update(views=[face], drop=None, widen=None)
+        return out
+    drop, widen = platform_faces(mount, platform)
+    if conf["drop"] == "auto":
+        out["drop"] = drop
+    if conf["widen"] == "auto":
+        out["widen"] = widen
+    return out
 
 
 def view_rotation(forward, down) -> np.ndarray:
@@ -60,14 +101,23 @@ def view_rotation(forward, down) -> np.ndarray:
 
 
 def nine_views(conf: dict[str, Any]) -> dict[str, tuple[np.ndarray, float]]:
-    """name → (view_from_cam rotation, field of view in degrees) of the scheme."""
-    if conf["drop"] not in CUBE:
-        raise InputError(f"reproject: drop {conf['drop']!r} is not one of {sorted(CUBE)}")
+    """name → (view_from_cam rotation, field of view in degrees) of a resolved scheme
+    (see resolve_scheme): the nine views, or the one view of a baseline."""
+    faces = {**CUBE, **TURNED}
+    for key in ("drop", "widen"):
+        if conf.get(key) is not None and conf[key] not in CUBE:
+            raise InputError(f"reproject: {key} {conf[key]!r} is not one of {sorted(CUBE)}")
+    names = conf.get("views") or [n for n in faces if n != conf["drop"]]
     out = {}
-    for name, (fwd, down) in {**CUBE, **TURNED}.items():
-        if name != conf["drop"]:
-            out[name] = (view_rotation(fwd, down), conf["widen"].get(name, conf["fov_deg"]))
+    for name in names:
+        fov = conf["widen_deg"] if name == conf.get("widen") else conf["fov_deg"]
+        out[name] = (view_rotation(*faces[name]), fov)
     return out
+
+
+def view_size(conf: dict[str, Any], pano: pycolmap.Camera) -> int:
+    """Views at the panorama's pixel density: a 90° view spans a quarter of its width."""
+    return pano.width // 4 if conf["size"] == "auto" else int(conf["size"])
 
 
 def pinhole(size: int, fov_deg: float) -> pycolmap.Camera:
@@ -127,22 +177,34 @@ def equirect_to_views(image: np.ndarray, tables: dict[str, tuple]) -> dict[str, 
     }
 
 
-def main(conf: dict[str, Any], frames: Path, camera_json: Path, out_dir: Path) -> Path:
+def main(
+    conf: dict[str, Any], frames: Path, camera_json: Path, inspection_json: Path, out_dir: Path
+) -> Path:
     """Views of every extracted panorama into out_dir/views/<view>/<frame>.png, and
     views.json (each view's camera and cam_from_rig rotation; the rig is the panorama
     camera)."""
     out_dir = Path(out_dir)
     views_json = out_dir / "views.json"
-    key = stage_key(NAME, conf, {"frames": frames, "camera": camera_json})
+    inputs = {"frames": frames, "camera": camera_json, "inspection": inspection_json}
+    key = stage_key(NAME, conf, inputs)
     if is_done(out_dir, NAME, key):
         return views_json
     pano = load_camera(camera_json)
     if pano.model.name != "EQUIRECTANGULAR" or pano.width != 2 * pano.height:
-        raise InputError(f"{camera_json}: expected a 2:1 EQUIRECTANGULAR camera")
-    scheme = nine_views(conf)
-    cams = {name: pinhole(conf["size"], fov) for name, (_, fov) in scheme.items()}
+        raise InputError(
+            f"{camera_json}: field 'model' must be a 2:1 EQUIRECTANGULAR camera, got "
+            f"{pano.model.name} {pano.width}x{pano.height}"
+        )
+    raw = load_inspection(inspection_json).raw
+    resolved = resolve_scheme(
+        conf, raw.get("mount", "axial"), raw.get("probe", {}).get("platform", "none")
+    )
+    scheme = nine_views(resolved)
+    size = view_size(conf, pano)
+    cams = {name: pinhole(size, fov) for name, (_, fov) in scheme.items()}
     maps = remap_tables({n: view_maps(pano, cams[n], rot) for n, (rot, _) in scheme.items()})
     names = sorted(p.name for p in Path(frames).glob("*.png"))
+    shutil.rmtree(out_dir / "views", ignore_errors=True)  # an earlier run's other scheme
     for frame in names:
         for view, image in equirect_to_views(read_image(Path(frames) / frame), maps).items():
             (out_dir / "views" / view).mkdir(parents=True, exist_ok=True)
@@ -163,6 +225,7 @@ def main(conf: dict[str, Any], frames: Path, camera_json: Path, out_dir: Path) -
                 for name, c in cams.items()
             },
             "frames": names,
+            "scheme": {k: v for k, v in resolved.items()},
         },
     )
     log.info("reproject: %d panoramas into %d views each", len(names), len(scheme))

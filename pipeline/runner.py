@@ -22,7 +22,20 @@ from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any
 
-from . import fit, frames, mesh, scale, sfm, stitch, unwrap
+from . import (
+    dense,
+    fit,
+    frames,
+    fuse,
+    mesh,
+    peer_panorama,
+    reproject,
+    rig_sfm,
+    scale,
+    sfm,
+    stitch,
+    unwrap,
+)
 from .fileio import InputError, read_json, write_json
 from .observed import load_camera, load_inspection, observed_dir, video_path
 from .stage import conf_hash
@@ -43,6 +56,46 @@ METHODS: dict[str, dict[str, Any]] = {
             "stitch": stitch.confs["weighted"],
             "mesh": mesh.confs["poisson-trimmed"],
         },
+    },
+}
+
+
+def _panoramic(views: str, source: str) -> dict[str, Any]:
+    return {
+        "source": source,
+        "chain": "panoramic",
+        "min_registered_fraction": 0.5,
+        "stages": {
+            "frames": frames.confs["smooth-360"],
+            "reproject": reproject.confs[views],
+            "sfm": rig_sfm.confs["rig-sequential-incremental"],
+            "scale": scale.confs["known-size"],
+            "fit": fit.confs["one-diameter"],
+            "dense": dense.confs["sgbm"],
+            "fuse": fuse.confs["tsdf"],
+        },
+    }
+
+
+METHODS["videoscope-unwrap"]["chain"] = "videoscope"
+METHODS["panoramic"] = _panoramic(
+    "paper", "000: 360° video → 9 views as a rigid rig → SfM → dense → mesh (Zhang et al.)"
+)
+METHODS["panoramic-side-view"] = _panoramic(
+    "side-view", "000's CCTV-like baseline: one side-looking perspective view only"
+)
+METHODS["panoramic-front-view"] = _panoramic(
+    "front-view", "000's CCTV-like baseline: one view along the pipe only"
+)
+METHODS["pycolmap-panorama"] = {
+    "source": "the peer: pycolmap.panorama (COLMAP's panorama SfM example) on the same frames",
+    "chain": "pycolmap-panorama",
+    "min_registered_fraction": 0.5,
+    "stages": {
+        "frames": frames.confs["smooth-360"],
+        "sfm": peer_panorama.confs["overlapping-sequential-incremental"],
+        "scale": scale.confs["known-size"],
+        "fit": fit.confs["one-diameter"],
     },
 }
 
@@ -121,6 +174,87 @@ def peak_rss_bytes() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
+def check_registered(conf: dict[str, Any], out: Path) -> None:
+    info = read_json(out / "sfm.json", "sfm.json")
+    if info.get("registered_fraction", 0.0) < conf["min_registered_fraction"]:
+        raise RunFailed(
+            f"only {len(info.get('registered', []))} of {info['frames']} frames registered "
+            f"(needs {conf['min_registered_fraction']:.0%})"
+        )
+
+
+def videoscope_chain(conf, observed: Path, video: Path, out: Path, timed, timings) -> None:
+    st, inspection = conf["stages"], observed / "inspection.json"
+    with timed(timings, "frames"):
+        frames.main(st["frames"], video, out)
+    with timed(timings, "sfm"):
+        sfm.main(st["sfm"], out / "frames", observed / "camera.json", out, video)
+    check_registered(conf, out)
+    with timed(timings, "scale"):
+        scale.main(st["scale"], out / "sfm" / "model", inspection, out)
+    with timed(timings, "fit"):
+        fit.main(st["fit"], out / "sparse", inspection, out)
+    with timed(timings, "unwrap"):
+        unwrap.main(st["unwrap"], out / "frames", out / "sparse", out / "fit.json", out)
+    with timed(timings, "stitch"):
+        stitch.main(st["stitch"], out / "unwrap", out)
+    with timed(timings, "mesh"):
+        mesh.main(st["mesh"], out / "sparse", out)
+
+
+def _scale_and_fit(conf, observed: Path, out: Path, timed, timings) -> None:
+    st, inspection = conf["stages"], observed / "inspection.json"
+    check_registered(conf, out)
+    with timed(timings, "scale"):
+        scale.main(st["scale"], out / "sfm" / "model", inspection, out)
+    with timed(timings, "fit"):
+        fit.main(st["fit"], out / "sparse", inspection, out)
+
+
+def panoramic_chain(conf, observed: Path, video: Path, out: Path, timed, timings) -> None:
+    st, inspection, camera = conf["stages"], observed / "inspection.json", observed / "camera.json"
+    with timed(timings, "frames"):
+        frames.main(st["frames"], video, out)
+    with timed(timings, "reproject"):
+        reproject.main(st["reproject"], out / "frames", camera, inspection, out)
+    with timed(timings, "sfm"):
+        rig_sfm.main(st["sfm"], out / "views.json", camera, out)
+    _scale_and_fit(conf, observed, out, timed, timings)
+    with timed(timings, "dense"):
+        dense.main(st["dense"], out / "views.json", out / "sparse", inspection, out)
+    with timed(timings, "fuse"):
+        fuse.main(st["fuse"], out / "dense", inspection, out)
+
+
+def peer_chain(conf, observed: Path, video: Path, out: Path, timed, timings) -> None:
+    st = conf["stages"]
+    with timed(timings, "frames"):
+        frames.main(st["frames"], video, out)
+    with timed(timings, "sfm"):
+        peer_panorama.main(st["sfm"], out / "frames", observed / "camera.json", out)
+    _scale_and_fit(conf, observed, out, timed, timings)
+
+
+CHAINS = {
+    "videoscope": videoscope_chain,
+    "panoramic": panoramic_chain,
+    "pycolmap-panorama": peer_chain,
+}
+
+
+def dense_record(out: Path) -> dict[str, Any] | None:
+    """Which dense path ran (DESIGN: recorded in run.json), where a method has one."""
+    import pycolmap
+
+    mesh_json = out / "mesh.json"
+    if not (out / "dense").is_dir() or not mesh_json.is_file():
+        return None
+    return {
+        "path": read_json(mesh_json, "mesh.json").get("path"),
+        "pycolmap_has_cuda": pycolmap.has_cuda,
+    }
+
+
 def reconstruct(
     source: Path, method: str, out: Path, overrides: dict[str, dict[str, Any]] | None = None
 ) -> RunResult:
@@ -154,29 +288,9 @@ def reconstruct(
     def timed(timings: dict[str, float], name: str):
         return stage_timer(out, name, timings, old_timings, record["resumed_stages"])
 
-    st = conf["stages"]
-    inspection = observed / "inspection.json"
     try:
-        with timed(timings, "frames"):
-            frames.main(st["frames"], video, out)
-        with timed(timings, "sfm"):
-            sfm.main(st["sfm"], out / "frames", observed / "camera.json", out, video)
-        info = read_json(out / "sfm.json", "sfm.json")
-        if info.get("registered_fraction", 0.0) < conf["min_registered_fraction"]:
-            raise RunFailed(
-                f"only {len(info.get('registered', []))} of {info['frames']} frames registered "
-                f"(needs {conf['min_registered_fraction']:.0%})"
-            )
-        with timed(timings, "scale"):
-            scale.main(st["scale"], out / "sfm" / "model", inspection, out)
-        with timed(timings, "fit"):
-            fit.main(st["fit"], out / "sparse", inspection, out)
-        with timed(timings, "unwrap"):
-            unwrap.main(st["unwrap"], out / "frames", out / "sparse", out / "fit.json", out)
-        with timed(timings, "stitch"):
-            stitch.main(st["stitch"], out / "unwrap", out)
-        with timed(timings, "mesh"):
-            mesh.main(st["mesh"], out / "sparse", out)
+        CHAINS[conf["chain"]](conf, observed, video, out, timed, timings)
+        record["dense"] = dense_record(out)
         record.update(status="complete", reason=None)
     except (RunFailed, InputError) as exc:
         record.update(status="failed", reason=str(exc))

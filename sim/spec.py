@@ -494,6 +494,12 @@ class Spec(_Model):
     motion: Motion = Field(description="The probe's travel.")
     environment: Environment = Field(default_factory=Environment, description="Outside light.")
     render: Render = Field(default_factory=Render, description="Rendering settings.")
+    tolerance: Length | None = Field(
+        None,
+        description="Tolerance τ of the geometry scores (precision, recall, F-score); "
+        "unset: 1 % of the pipe's size.",
+        gt=0,
+    )
 
     @model_validator(mode="after")
     def _consistent(self) -> Spec:
@@ -527,7 +533,10 @@ class Spec(_Model):
 
     def spec_hash(self) -> str:
         """Hash of the resolved spec: same hash, same dataset."""
-        blob = json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+        # An unset tolerance is left out, so scenes from before the field keep their hash.
+        unset = {"tolerance"} if self.tolerance is None else set()
+        data = self.model_dump(mode="json", exclude=unset)
+        blob = json.dumps(data, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 

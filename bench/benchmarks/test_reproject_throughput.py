@@ -12,15 +12,16 @@ from pipeline.reproject import (
     nine_views,
     pinhole,
     remap_tables,
+    resolve_scheme,
     view_maps,
 )
 
 
 def test_equirect_to_nine_views_throughput(benchmark):
     pano = pycolmap.Camera(model="EQUIRECTANGULAR", width=3840, height=1920, params=[3840, 1920])
-    views = nine_views(confs["paper"])
+    views = nine_views(resolve_scheme(confs["paper"], "transverse", "rope"))
     maps = {
-        n: view_maps(pano, pinhole(confs["paper"]["size"], fov), rot)
+        n: view_maps(pano, pinhole(1024, fov)  # 000 made 1024 px views of 5.7K video, rot)
         for n, (rot, fov) in views.items()
     }
     image = np.random.default_rng(0).integers(0, 255, (1920, 3840, 3), dtype=np.uint8)

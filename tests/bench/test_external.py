@@ -122,10 +122,10 @@ def write_cloud(path: Path, points: np.ndarray) -> Path:
 
 @pytest.fixture(scope="module")
 def wall_cloud(truth) -> np.ndarray:
-    """Points on the truth surface, every ~0.3 mm."""
+    """Points on the truth surface, every ~0.07 mm (well under τ = 0.2 mm)."""
     from bench.metrics.surface import sample_mesh
 
-    return sample_mesh(*truth.surface(), spacing=3e-4, seed=1)
+    return sample_mesh(*truth.surface(), spacing=7e-5, seed=1)
 
 
 def inward(truth, points: np.ndarray, distance: float) -> np.ndarray:
@@ -145,15 +145,16 @@ def test_cloud_on_the_truth_surface_and_shifted_by_2_mm(tmp_path, truth, wall_cl
     assert v["geometry.completeness_mean"] < 3e-4
     assert v["geometry.fscore"] > 0.999 and v["geometry.recall"] > 0.999
     tau = params(scores, "geometry.fscore")["tau_m"]
-    assert tau == pytest.approx(0.05 * 0.02)
-    assert params(scores, "geometry.accuracy_mean")["alignment"] == "none (as given)"
+    assert tau == pytest.approx(0.01 * 0.02)  # 1 % of the bore
+    assert params(scores, "geometry.accuracy_mean")["alignment"] == "none (as given) + ICP at τ"
     assert "surface.mesh_area" not in v  # a cloud has no area
 
     shifted = write_cloud(tmp_path / "in.ply", inward(truth, wall_cloud, 2e-3))
     v = values(score_external(TINY, cloud=shifted))
     assert v["geometry.accuracy_median"] == pytest.approx(2e-3, abs=2e-5)
     assert v["geometry.accuracy_mean"] == pytest.approx(2e-3, abs=1e-4)
-    assert v["geometry.precision"] < 0.05 and v["geometry.fscore"] < 0.05  # 2 mm > τ = 1 mm
+    assert v["geometry.precision"] < 0.05 and v["geometry.fscore"] < 0.05  # 2 mm > τ = 0.2 mm
+    assert v["geometry.deviation_mean"] == pytest.approx(-2e-3, abs=1e-4)  # inside the wall
 
 
 def test_cloud_in_the_tool_frame_is_aligned_by_its_trajectory(tmp_path, truth, wall_cloud):
@@ -162,7 +163,9 @@ def test_cloud_in_the_tool_frame_is_aligned_by_its_trajectory(tmp_path, truth, w
     scores = score_external(TINY, trajectory=tum, cloud=cloud, method="orb-slam")
     v = values(scores)
     assert scores["method"] == "orb-slam"
-    assert params(scores, "geometry.accuracy_mean")["alignment"] == "sim3 from the trajectory"
+    assert params(scores, "geometry.accuracy_mean")["alignment"].startswith(
+        "sim3 from the trajectory"
+    )
     assert v["geometry.accuracy_p95"] < 1e-6 and v["geometry.fscore"] > 0.999
     v = values(score_external(TINY, cloud=cloud))  # unaligned: far from the truth
     assert v["geometry.accuracy_median"] > 0.1 and v["geometry.fscore"] == 0.0
@@ -175,7 +178,7 @@ def test_mesh_is_sampled_and_its_area_reported(tmp_path, truth):
 
     vertices, triangles = truth.surface()
     mesh = o3d.geometry.TriangleMesh(
-        o3d.utility.Vector3dVector(inward(truth, vertices, 5e-4)),
+        o3d.utility.Vector3dVector(inward(truth, vertices, 1e-4)),
         o3d.utility.Vector3iVector(triangles),
     )
     path = tmp_path / "mesh.ply"
@@ -187,9 +190,9 @@ def test_mesh_is_sampled_and_its_area_reported(tmp_path, truth):
     )
     assert v["surface.mesh_area"] < mesh_area(vertices, triangles)  # smaller radius
     assert params(scores, "geometry.accuracy_mean")["kind"] == "mesh"
-    assert v["geometry.accuracy_median"] == pytest.approx(5e-4, abs=2e-5)
-    assert v["geometry.completeness_mean"] == pytest.approx(5e-4, abs=5e-5)
-    assert v["geometry.fscore"] > 0.95  # 0.5 mm < τ
+    assert v["geometry.accuracy_median"] == pytest.approx(1e-4, abs=2e-5)
+    assert v["geometry.completeness_mean"] == pytest.approx(1e-4, abs=3e-5)
+    assert v["geometry.fscore"] > 0.95  # 0.1 mm < τ = 0.2 mm
 
 
 def test_the_atlas_as_a_panorama_matches_itself(tmp_path):

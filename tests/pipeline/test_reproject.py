@@ -15,14 +15,16 @@ from pipeline.reproject import (
     nine_views,
     pinhole,
     remap_tables,
+    resolve_scheme,
     view_maps,
 )
 
+SHAFT = resolve_scheme(confs["paper"], "transverse", "rope")  # 000's shaft camera
 PANO = pycolmap.Camera(model="EQUIRECTANGULAR", width=1024, height=512, params=[1024, 512])
 
 
 def test_nine_views_are_rotations_in_the_papers_directions():
-    views = nine_views(confs["paper"])
+    views = nine_views(SHAFT)
     assert len(views) == 9 and "up" not in views  # the platform's face is dropped
     for rot, _ in views.values():
         assert np.allclose(rot @ rot.T, np.eye(3)) and np.isclose(np.linalg.det(rot), 1.0)
@@ -48,7 +50,7 @@ def smooth_sphere_function(d: np.ndarray) -> np.ndarray:
 def test_views_show_the_sphere_where_their_rays_point():
     v, u = np.mgrid[0:512, 0:1024] + 0.5
     pano = (smooth_sphere_function(equirect_dirs(u, v)) * 255).astype(np.float32)
-    views = nine_views(confs["paper"])
+    views = nine_views(SHAFT)
     cams = {n: pinhole(128, fov) for n, (_, fov) in views.items()}
     maps = {n: view_maps(PANO, cams[n], rot) for n, (rot, _) in views.items()}
     images = equirect_to_views(pano, remap_tables(maps))
@@ -65,7 +67,7 @@ def test_views_show_the_sphere_where_their_rays_point():
 
 
 def test_maps_round_trip_to_the_view_pixels():
-    rot, fov = nine_views(confs["paper"])["front-left"]
+    rot, fov = nine_views(SHAFT)["front-left"]
     cam = pinhole(256, fov)
     mx, my = view_maps(PANO, cam, rot)
     # panorama pixel → direction → view pixel must return where the map came from
@@ -98,8 +100,20 @@ def test_stage_writes_nine_views_per_panorama_and_refuses_other_cameras(tmp_path
     cam.write_text(
         json.dumps({"model": "EQUIRECTANGULAR", "width": 128, "height": 64, "params": [128, 64]})
     )
+    insp = tmp_path / "inspection.json"
+    insp.write_text(
+        json.dumps(
+            {
+                "section": "round",
+                "diameter_m": 1.0,
+                "frame_rate_hz": 5,
+                "mount": "transverse",
+                "probe": {"platform": "rope"},
+            }
+        )
+    )
     conf = {**confs["paper"], "size": 32}
-    out = reproject.main(conf, frames, cam, tmp_path / "run")
+    out = reproject.main(conf, frames, cam, insp, tmp_path / "run")
     info = json.loads(out.read_text())
     assert len(info["views"]) == 9 and info["frames"] == ["000000.png", "000001.png"]
     for name in info["views"]:
@@ -119,4 +133,4 @@ def test_stage_writes_nine_views_per_panorama_and_refuses_other_cameras(tmp_path
         )
     )
     with pytest.raises(InputError, match="2:1 EQUIRECTANGULAR"):
-        reproject.main(conf, frames, fisheye, tmp_path / "run2")
+        reproject.main(conf, frames, fisheye, insp, tmp_path / "run2")

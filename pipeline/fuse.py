@@ -1,0 +1,131 @@
+"""Stage: the depth maps fused into a TSDF, and the mesh with vertex colours from it.
+
+Open3D's tensor `VoxelBlockGrid` holds the truncated signed distance, weight and colour
+of the voxels near the surface (the legacy ScalableTSDFVolume returned empty meshes in
+this Open3D wheel). The voxel size and truncation follow the pipe's size from
+inspection.json. Writes `mesh.ply` (marching cubes, coloured), `dense.ply` (the
+surface points of the grid) and `mesh.json` (area, counts).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .fileio import InputError, atomic_path, read_image, read_json, write_json
+from .observed import load_inspection
+from .stage import is_done, mark_done, stage_key
+
+log = logging.getLogger(__name__)
+
+NAME = "fuse"
+confs: dict[str, dict[str, Any]] = {
+    # voxel_sizes: voxel edge per pipe size; trunc_voxels: TSDF truncation; min_weight:
+    # observations a surface voxel needs to be kept (one depth map alone is noisy).
+    "tsdf": {"voxel_sizes": 0.004, "trunc_voxels": 4, "block_resolution": 8, "min_weight": 2.0},
+}
+
+
+def new_grid(voxel: float, block_resolution: int, block_count: int):
+    import open3d as o3d
+    import open3d.core as o3c
+
+    return o3d.t.geometry.VoxelBlockGrid(
+        attr_names=("tsdf", "weight", "color"),
+        attr_dtypes=(o3c.float32, o3c.float32, o3c.float32),
+        attr_channels=((1), (1), (3)),
+        voxel_size=voxel,
+        block_resolution=block_resolution,
+        block_count=block_count,
+        device=o3c.Device("CPU:0"),
+    )
+
+
+def integrate(
+    grid,
+    depth: np.ndarray,
+    colour: np.ndarray,
+    K: np.ndarray,
+    extrinsic: np.ndarray,
+    trunc: float,
+    depth_max: float,
+) -> None:
+    """One depth map (m, 0 = none) seen by a camera with rect_from_world `extrinsic`."""
+    import open3d as o3d
+    import open3d.core as o3c
+
+    d = o3d.t.geometry.Image(o3c.Tensor(np.ascontiguousarray(depth, np.float32)))
+    c = o3d.t.geometry.Image(o3c.Tensor(np.ascontiguousarray(colour, np.float32) / 255.0))
+    k = o3c.Tensor(np.asarray(K, np.float64))
+    e = o3c.Tensor(np.asarray(extrinsic, np.float64))
+    blocks = grid.compute_unique_block_coordinates(
+        d, k, e, 1.0, float(depth_max), trunc_voxel_multiplier=float(trunc)
+    )
+    grid.integrate(
+        blocks, d, c, k, k, e, 1.0, float(depth_max), trunc_voxel_multiplier=float(trunc)
+    )
+
+
+def fuse_depths(records: list[dict], depth_dir: Path, conf: dict, size: float, depth_max: float):
+    """The TSDF grid of every depth map in `records` (depths.json entries)."""
+    voxel = conf["voxel_sizes"] * size
+    # Blocks to reserve: the grid grows on demand, this only sizes its hash map.
+    grid = new_grid(voxel, conf["block_resolution"], 50000)
+    for r in records:
+        depth = np.load(depth_dir / f"{r['name']}.npy")
+        colour = read_image(depth_dir / f"{r['name']}.png")
+        integrate(
+            grid,
+            depth,
+            colour,
+            np.array(r["intrinsic"]),
+            np.array(r["rect_from_world"]),
+            conf["trunc_voxels"],
+            depth_max,
+        )
+    return grid
+
+
+def main(conf: dict[str, Any], dense: Path, inspection_json: Path, out_dir: Path) -> Path:
+    import open3d as o3d
+
+    out_dir = Path(out_dir)
+    mesh_path = out_dir / "mesh.ply"
+    key = stage_key(NAME, conf, {"dense": dense, "inspection": inspection_json})
+    if is_done(out_dir, NAME, key):
+        return mesh_path
+    size = load_inspection(inspection_json).size
+    info = read_json(Path(dense) / "depths.json", "the dense stage's depths.json")
+    records = [r for r in info["depths"] if r["valid_fraction"] > 0]
+    if not records:
+        raise InputError(f"{dense}/depths.json: no depth map holds any depth; nothing to fuse")
+    grid = fuse_depths(records, Path(dense) / "depth", conf, size, info["z_range_m"][1])
+    mesh = grid.extract_triangle_mesh(weight_threshold=conf["min_weight"]).to_legacy()
+    cloud = grid.extract_point_cloud(weight_threshold=conf["min_weight"]).to_legacy()
+    if len(mesh.triangles) == 0:
+        raise InputError(f"{dense}: the fused depth maps gave no surface (too few agree)")
+    for path, write in (
+        (mesh_path, lambda p: o3d.io.write_triangle_mesh(str(p), mesh)),
+        (out_dir / "dense.ply", lambda p: o3d.io.write_point_cloud(str(p), cloud)),
+    ):
+        with atomic_path(path) as tmp:
+            write(tmp.with_suffix(".ply"))
+            tmp.with_suffix(".ply").replace(tmp)
+    area = float(mesh.get_surface_area())
+    write_json(
+        out_dir / "mesh.json",
+        {
+            "path": info.get("path", "cpu-sgbm") + "+tsdf",
+            "depth_maps": len(records),
+            "voxel_m": conf["voxel_sizes"] * size,
+            "triangles": len(mesh.triangles),
+            "points": len(cloud.points),
+            "area_m2": area,
+        },
+    )
+    log.info("fuse: %d depth maps, %d triangles, %.3f m²", len(records), len(mesh.triangles), area)
+    mark_done(out_dir, NAME, key, {"area_m2": area})
+    return mesh_path

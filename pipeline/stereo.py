@@ -1,0 +1,132 @@
+"""Two-view stereo between perspective views of neighbouring panoramas (pure functions).
+
+Depth on the CPU, where COLMAP's PatchMatch needs CUDA: each pair of views is rectified
+by the common rotation whose x axis is the baseline (Fusiello's rectification, so it
+works whichever way the camera moves: down a shaft or along a pipe), OpenCV's SGBM finds
+the disparity, and depth = f · baseline / disparity in the rectified left camera.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class RectifiedPair:
+    """Rectified left/right images, the left one's validity mask, and its camera."""
+
+    left: np.ndarray
+    right: np.ndarray
+    valid: np.ndarray
+    K: np.ndarray  # intrinsics of both rectified cameras
+    world_from_rect: np.ndarray  # rotation of both rectified cameras (columns: axes)
+    centre: np.ndarray  # left camera centre (world)
+    baseline: float
+
+
+def rectifying_rotation(
+    c1: np.ndarray, c2: np.ndarray, axis1: np.ndarray, axis2: np.ndarray
+) -> np.ndarray:
+    """world_from_rect: x along the baseline c1→c2, z the mean optical axis made
+    perpendicular to it, y = z × x (y down as in OpenCV)."""
+    x = (c2 - c1) / np.linalg.norm(c2 - c1)
+    z = axis1 + axis2
+    z = z - (z @ x) * x
+    z /= np.linalg.norm(z)
+    return np.stack([x, np.cross(z, x), z], axis=1)
+
+
+def baseline_angle_deg(axis: np.ndarray, c1: np.ndarray, c2: np.ndarray) -> float:
+    """Angle between a view's optical axis and the baseline (90° is ideal stereo)."""
+    b = (c2 - c1) / np.linalg.norm(c2 - c1)
+    return float(np.degrees(np.arccos(np.clip(abs(axis @ b), 0, 1))))
+
+
+def rectify(
+    img1: np.ndarray,
+    img2: np.ndarray,
+    K: np.ndarray,
+    world_from_cam1: np.ndarray,
+    world_from_cam2: np.ndarray,
+) -> RectifiedPair:
+    """Rectify two views with the same intrinsics K; poses are 4×4 world_from_cam."""
+    r1, r2 = world_from_cam1[:3, :3], world_from_cam2[:3, :3]
+    c1, c2 = world_from_cam1[:3, 3], world_from_cam2[:3, 3]
+    rect = rectifying_rotation(c1, c2, r1[:, 2], r2[:, 2])
+    h, w = img1.shape[:2]
+    K_new = np.array([[K[0, 0], 0, w / 2], [0, K[0, 0], h / 2], [0, 0, 1]])
+    out = []
+    for img, r in ((img1, r1), (img2, r2)):
+        rect_from_cam = rect.T @ r
+        mx, my = cv2.initUndistortRectifyMap(K, None, rect_from_cam, K_new, (w, h), cv2.CV_32FC1)
+        out.append(cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT))
+        if len(out) == 1:
+            ones = np.full(img.shape[:2], 255, np.uint8)
+            valid = cv2.remap(ones, mx, my, cv2.INTER_NEAREST, borderValue=0) > 0
+    return RectifiedPair(out[0], out[1], valid, K_new, rect, c1, float(np.linalg.norm(c2 - c1)))
+
+
+def sgbm_disparity(
+    left: np.ndarray, right: np.ndarray, d_min: int, d_max: int, block: int = 5
+) -> np.ndarray:
+    """Disparity (px, float; NaN where none) of left against right by semi-global
+    matching, with the left-right check and speckle filter."""
+    n = int(np.ceil(max(16, d_max - d_min) / 16) * 16)
+    grey = [cv2.cvtColor(x, cv2.COLOR_RGB2GRAY) if x.ndim == 3 else x for x in (left, right)]
+    sgbm = cv2.StereoSGBM_create(
+        minDisparity=int(d_min),
+        numDisparities=n,
+        blockSize=block,
+        P1=8 * block * block,
+        P2=32 * block * block,
+        disp12MaxDiff=1,
+        uniquenessRatio=10,
+        speckleWindowSize=100,
+        speckleRange=2,
+        mode=cv2.STEREO_SGBM_MODE_SGBM,
+    )
+    disp = sgbm.compute(grey[0], grey[1]).astype(np.float32) / 16.0
+    disp[disp < d_min + 0.5] = np.nan  # SGBM marks misses with d_min - 1
+    return disp
+
+
+def depth_from_disparity(disp: np.ndarray, focal: float, baseline: float) -> np.ndarray:
+    """z-depth (m) in the rectified left camera; 0 where no disparity."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        depth = focal * baseline / disp
+    return np.where(np.isfinite(depth) & (depth > 0), depth, 0.0).astype(np.float32)
+
+
+def disparity_range(focal: float, baseline: float, z_min: float, z_max: float) -> tuple[int, int]:
+    """Disparities that depths between z_min and z_max give."""
+    return int(np.floor(focal * baseline / z_max)), int(np.ceil(focal * baseline / z_min))
+
+
+def pair_depth(
+    img1: np.ndarray,
+    img2: np.ndarray,
+    K: np.ndarray,
+    world_from_cam1: np.ndarray,
+    world_from_cam2: np.ndarray,
+    z_range: tuple[float, float],
+    block: int = 5,
+) -> tuple[np.ndarray, np.ndarray, RectifiedPair]:
+    """Depth (m, 0 = none) and colour of the rectified left view, and the pair."""
+    pair = rectify(img1, img2, K, world_from_cam1, world_from_cam2)
+    d_min, d_max = disparity_range(pair.K[0, 0], pair.baseline, *z_range)
+    disp = sgbm_disparity(pair.left, pair.right, d_min, d_max, block)
+    depth = depth_from_disparity(disp, pair.K[0, 0], pair.baseline)
+    depth[~pair.valid] = 0
+    depth[(depth < z_range[0]) | (depth > z_range[1])] = 0
+    return depth, pair.left, pair
+
+
+def rect_extrinsic(pair: RectifiedPair) -> np.ndarray:
+    """4×4 rect_from_world of the rectified left camera."""
+    e = np.eye(4)
+    e[:3, :3] = pair.world_from_rect.T
+    e[:3, 3] = -pair.world_from_rect.T @ pair.centre
+    return e
