@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import logging
 import sys
 from pathlib import Path
@@ -168,12 +170,20 @@ def reconstruct(
     dataset: Annotated[Path, typer.Argument(help="A dataset, or a folder of observed files.")],
     method: Annotated[str, typer.Option(help="Method preset.")] = "videoscope-unwrap",
     out: Annotated[Path, typer.Option("-o", "--out", help="Run folder to write.")] = Path("run"),
+    set_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set",
+            help="Change one key of a stage's conf: STAGE.KEY=VALUE (VALUE as JSON, else "
+            "text), e.g. --set frames.per_second=10 for shaky or fast footage; repeatable.",
+        ),
+    ] = None,
     verbose: Annotated[bool, typer.Option("-v", "--verbose")] = False,
 ) -> None:
     """Run a reconstruction method on a dataset's observed video (or real footage)."""
     _setup_logging(verbose)
     try:
-        result = _reconstruct(dataset, method, out)
+        result = _reconstruct(dataset, method, out, stage_overrides(set_ or []))
     except _known_errors() as exc:
         _fail(exc)
     if result.status != "complete":
@@ -181,11 +191,29 @@ def reconstruct(
         raise typer.Exit(code=1)
 
 
-def _reconstruct(dataset: Path, method: str, out: Path):
+def stage_overrides(items: list[str]) -> dict[str, dict]:
+    """--set STAGE.KEY=VALUE items as the runner's overrides (checked there)."""
+    from pipeline.fileio import InputError
+
+    out: dict[str, dict] = {}
+    for item in items:
+        target, eq, text = item.partition("=")
+        stage, dot, key = target.partition(".")
+        if not (eq and dot and stage and key):
+            raise InputError(f"--set {item!r}: expected STAGE.KEY=VALUE, e.g. frames.per_second=10")
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError:
+            value = text
+        out.setdefault(stage, {})[key] = value
+    return out
+
+
+def _reconstruct(dataset: Path, method: str, out: Path, overrides: dict | None = None):
     from pipeline.runner import reconstruct as run_method
 
     with err_console.status(f"reconstructing with {method}"):
-        result = run_method(dataset, method, out)
+        result = run_method(dataset, method, out, overrides)
     total = result.timings.get("total", float("nan"))
     console.print(f"[bold]run[/] {out}  ({method}, {result.status}, {total:.1f} s)", soft_wrap=True)
     return result

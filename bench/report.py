@@ -435,6 +435,7 @@ class Figure:
     panorama: tuple[str, int, int] | None = None  # (file name, width, height)
     atlas: tuple[str, int, int] | None = None
     heatmap: tuple[str, int, int] | None = None
+    geometry: tuple[str, int, int] | None = None  # the wall heatmap of geometry errors
     dataset_href: str | None = None
     run_href: str | None = None
 
@@ -477,6 +478,9 @@ def _figure(
         thumb = heatmap_thumbnail(heat, size)
         _write_image(img_dir / f"{stem}-displacement.png", thumb)
         fig.heatmap = (f"{stem}-displacement.png", thumb.shape[1], thumb.shape[0])
+    geometry = run and run / "geometry_heatmap.png"
+    if geometry is not None and geometry.is_file():
+        fig.geometry = _save_thumb(geometry, img_dir / f"{stem}-geometry.png")
     return fig
 
 
@@ -512,11 +516,16 @@ def figure_html(fig: Figure) -> str:
         f'<a href="{_esc(href)}">{what}</a>' if href else f"{what} folder missing"
         for what, href in (("dataset", fig.dataset_href), ("run", fig.run_href))
     )
-    cells = [
-        _img_cell("panorama", "panorama.png", fig.panorama),
-        _img_cell("truth atlas", "truth/atlas.png", fig.atlas),
-        _img_cell("displacement error", "panorama_displacement.png", fig.heatmap),
-    ]
+    cells = [_img_cell("truth atlas", "truth/atlas.png", fig.atlas)]
+    if fig.panorama or fig.heatmap or not fig.geometry:  # a method that unwraps the wall
+        cells = [
+            _img_cell("panorama", "panorama.png", fig.panorama),
+            cells[0],
+            _img_cell("displacement error", "panorama_displacement.png", fig.heatmap),
+        ]
+    if fig.geometry:
+        label = "geometry error: accuracy (top), completeness (bottom), 0 to 2τ"
+        cells.append(_img_cell(label, "geometry_heatmap.png", fig.geometry))
     return (
         f'<figure class="job"><figcaption>{_esc(caption)} — {links}</figcaption>'
         f'<div class="thumbs">{"".join(cells)}</div></figure>'

@@ -58,6 +58,9 @@ class Matrix(BaseModel):
     methods: list[str] = Field(min_length=1)
     seeds: list[int] = Field(default_factory=lambda: [0], min_length=1)
     render: RenderOverrides = Field(default_factory=RenderOverrides)
+    # scene → ["STAGE.KEY=VALUE", …]: stage conf changes for that scene's reconstructions,
+    # as `borebench reconstruct --set` takes them (e.g. denser frames of a shaky video).
+    set: dict[str, list[str]] = Field(default_factory=dict)
     timeout_s: float = Field(3600.0, gt=0)
     retries: int = Field(1, ge=0)
 
@@ -83,6 +86,9 @@ def load_matrix(path: Path) -> Matrix:
             resolve_scene_path(scene)
         except SpecError as exc:
             raise SweepError(f"{path}: scenes[{i}]: {exc}") from None
+    for scene in matrix.set:
+        if scene not in matrix.scenes:
+            raise SweepError(f"{path}: set.{scene}: not one of the matrix's scenes")
     for i, method in enumerate(matrix.methods):
         if method not in METHODS:
             raise SweepError(
@@ -99,6 +105,7 @@ class Job:
     seed: int
     render: dict[str, Any] = field(default_factory=dict)
     timeout_s: float = 3600.0
+    set: tuple[str, ...] = ()
 
     @property
     def key(self) -> str:
@@ -108,7 +115,7 @@ class Job:
 def expand(matrix: Matrix) -> list[Job]:
     render = matrix.render.model_dump(exclude_none=True)
     return [
-        Job(scene, method, seed, render, matrix.timeout_s)
+        Job(scene, method, seed, render, matrix.timeout_s, tuple(matrix.set.get(scene, [])))
         for scene in matrix.scenes
         for method in matrix.methods
         for seed in matrix.seeds
@@ -228,7 +235,8 @@ def run_job(job: Job, sweep_dir: str) -> dict[str, Any]:
             ok, reason, killed = _step(_render_args(job, dataset), deadline, log_file)
     if ok:
         ok, reason, killed = _step(
-            ["reconstruct", str(dataset), "--method", job.method, "-o", str(run)],
+            ["reconstruct", str(dataset), "--method", job.method, "-o", str(run)]
+            + [arg for item in job.set for arg in ("--set", item)],
             deadline,
             log_file,
         )

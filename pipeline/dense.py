@@ -33,6 +33,7 @@ confs: dict[str, dict[str, Any]] = {
         "min_angle_deg": 60.0,
         "depth_sizes": [0.2, 2.0],
         "block": 5,
+        "subpixel_rounds": 2,  # refine_disparity rounds (0: SGBM's own sub-pixel step)
     },
 }
 
@@ -117,6 +118,7 @@ def main(
             view_pose(poses[b], cam_from_rig),
             z_range,
             conf["block"],
+            conf["subpixel_rounds"],
         )
         stem = f"{Path(a).stem}-{view}"
         np.save(dense / "depth" / f"{stem}.npy", depth)

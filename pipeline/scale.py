@@ -25,10 +25,18 @@ from .stage import is_done, mark_done, stage_key
 log = logging.getLogger(__name__)
 
 NAME = "scale"
+# entry_sizes: where inspection.json says the pipe changes size (`reduces_to`), the known
+# size is the entry's, so only sections within this many sizes of the path's start count.
 confs: dict[str, dict[str, Any]] = {
-    "known-size": {"slice_sizes": 1.0, "min_points": 30, "local": False, "smooth_sections": 5},
-    "known-size-local": {"slice_sizes": 1.0, "min_points": 30, "local": True, "smooth_sections": 5},
+    "known-size": {
+        "slice_sizes": 1.0,
+        "min_points": 30,
+        "local": False,
+        "smooth_sections": 5,
+        "entry_sizes": 2.5,
+    },
 }
+confs["known-size-local"] = {**confs["known-size"], "local": True}
 
 
 def camera_path_points(rec: pycolmap.Reconstruction) -> np.ndarray:
@@ -41,8 +49,11 @@ def model_points(rec: pycolmap.Reconstruction) -> np.ndarray:
     return np.array([p.xyz for p in rec.points3D.values()]).reshape(-1, 3)
 
 
-def measure_scale(rec: pycolmap.Reconstruction, section: str, size: float, conf: dict) -> dict:
-    """Known size over fitted size, from free-size fits of about one size long each."""
+def measure_scale(
+    rec: pycolmap.Reconstruction, section: str, size: float, conf: dict, entry_only: bool = False
+) -> dict:
+    """Known size over fitted size, from free-size fits of about one size long each
+    (with `entry_only`, those within conf["entry_sizes"] sizes of the path's start)."""
     pts, centres = model_points(rec), camera_path_points(rec)
     if len(pts) < conf["min_points"] or len(centres) < 2:
         raise InputError(f"too few points ({len(pts)}) or cameras ({len(centres)}) to fit")
@@ -56,6 +67,10 @@ def measure_scale(rec: pycolmap.Reconstruction, section: str, size: float, conf:
     sections, fitted = free_size_sections(
         pts, path, section, guess, conf["slice_sizes"], conf["min_points"]
     )
+    if sections and entry_only:
+        along = path.project(np.array([sec.centre for sec in sections]))
+        near = along <= along.min() + conf["entry_sizes"] * guess
+        sections, fitted = [s for s, k in zip(sections, near, strict=True) if k], fitted[near]
     if not sections:
         raise InputError("no section of the SfM points could be fitted for scale")
     weights = np.array([s.n_points for s in sections], float)
@@ -70,6 +85,7 @@ def measure_scale(rec: pycolmap.Reconstruction, section: str, size: float, conf:
         "fitted_size_model_units": median,
         "known_size_m": size,
         "sections": len(sections),
+        "entry_only": entry_only,
         "spread": float(np.std(fitted) / median),
         # Each free-size section, in model units, for whoever wants to check the sizes.
         "section_sizes_model_units": fitted.tolist(),
@@ -131,7 +147,8 @@ def main(conf: dict[str, Any], model_dir: Path, inspection_json: Path, out_dir: 
         return sparse
     inspection = load_inspection(inspection_json)
     rec = pycolmap.Reconstruction(str(model_dir))
-    info = measure_scale(rec, inspection.section, inspection.size, conf)
+    changes_size = bool(inspection.raw.get("reduces_to"))
+    info = measure_scale(rec, inspection.section, inspection.size, conf, entry_only=changes_size)
     if conf["local"] and info["sections"] >= 3:
         s_k, k = local_scales(info, conf["smooth_sections"])
         path = Path3(

@@ -93,6 +93,51 @@ def sgbm_disparity(
     return disp
 
 
+def refine_disparity(
+    left: np.ndarray, right: np.ndarray, disp: np.ndarray, window: int = 7, rounds: int = 2
+) -> np.ndarray:
+    """Sub-pixel disparity by a parabola through the windowed squared differences at the
+    current disparity and one pixel either side, twice (the second time around the first
+    answer, which removes most of the pull toward integers). SGBM's own sub-pixel step
+    locks onto integers on slanted surfaces (a pipe wall seen from inside is slanted
+    everywhere): on a plane tilted by 6° it was off by 0.25 px, 3 % of the depth."""
+    import cv2
+
+    grey = [
+        (cv2.cvtColor(x, cv2.COLOR_RGB2GRAY) if x.ndim == 3 else x).astype(np.float32)
+        for x in (left, right)
+    ]
+    h, w = disp.shape
+    xs, ys = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    found = np.isfinite(disp)
+    centre = np.round(np.nan_to_num(disp, nan=0.0)).astype(np.float32)
+    for _ in range(rounds):
+        cm, c0, cp = (
+            cv2.boxFilter(
+                (
+                    grey[0]
+                    - cv2.remap(
+                        grey[1],
+                        xs - centre - k,
+                        ys,
+                        cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_REFLECT,
+                    )
+                )
+                ** 2,
+                -1,
+                (window, window),
+            )
+            for k in (-1.0, 0.0, 1.0)
+        )
+        curvature = cm - 2 * c0 + cp
+        ok = found & (curvature > 1e-6)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            delta = np.clip(0.5 * (cm - cp) / curvature, -1.0, 1.0)
+        centre = np.where(ok, centre + delta, centre).astype(np.float32)
+    return np.where(found, centre, np.nan).astype(np.float32)
+
+
 def depth_from_disparity(disp: np.ndarray, focal: float, baseline: float) -> np.ndarray:
     """z-depth (m) in the rectified left camera; 0 where no disparity."""
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -113,11 +158,14 @@ def pair_depth(
     world_from_cam2: np.ndarray,
     z_range: tuple[float, float],
     block: int = 5,
+    subpixel_rounds: int = 2,
 ) -> tuple[np.ndarray, np.ndarray, RectifiedPair]:
     """Depth (m, 0 = none) and colour of the rectified left view, and the pair."""
     pair = rectify(img1, img2, K, world_from_cam1, world_from_cam2)
     d_min, d_max = disparity_range(pair.K[0, 0], pair.baseline, *z_range)
     disp = sgbm_disparity(pair.left, pair.right, d_min, d_max, block)
+    if subpixel_rounds:
+        disp = refine_disparity(pair.left, pair.right, disp, rounds=subpixel_rounds)
     depth = depth_from_disparity(disp, pair.K[0, 0], pair.baseline)
     depth[~pair.valid] = 0
     depth[(depth < z_range[0]) | (depth > z_range[1])] = 0

@@ -23,6 +23,10 @@ def write(path, text):
         ('name = "m"\nscenes = ["tiny"]\nmethods = ["magic"]\n', "methods[0]: unknown method"),
         ('name = "m"\nscenes = ["tiny"]\nmethods = ["videoscope-unwrap"]\nseeds = "1"\n', "seeds"),
         ('name = "m"\nscenes = ["tiny"\n', "not valid TOML"),
+        (
+            'name = "m"\nscenes = ["tiny"]\nmethods = ["panoramic"]\n[set]\ncopper-15mm = []\n',
+            "set.copper-15mm: not one of the matrix's scenes",
+        ),
     ],
 )
 def test_bad_matrix_is_one_line_naming_file_and_field(tmp_path, body, message):
@@ -42,6 +46,19 @@ def test_matrix_expands_to_every_scene_method_and_seed(tmp_path):
     jobs = expand(load_matrix(path))
     assert len(jobs) == 6 and len({j.key for j in jobs}) == 6
     assert all(j.render == {"spp": 2} for j in jobs)
+
+
+@pytest.mark.parametrize("name", ["quick", "nightly", "nightly-360"])
+def test_shipped_matrices_load(name):
+    from pathlib import Path
+
+    import bench
+
+    matrix = load_matrix(Path(bench.__file__).parent / f"{name}.toml")
+    jobs = expand(matrix)
+    assert jobs and len({j.key for j in jobs}) == len(jobs)
+    if name == "nightly-360":  # the drain is sampled densely, as 000 did
+        assert {j.set for j in jobs if j.scene == "pvc-drain"} == {("frames.per_second=10",)}
 
 
 @pytest.mark.slow

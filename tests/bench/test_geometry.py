@@ -1,0 +1,123 @@
+"""Geometry scores (bench/geometry.py) on the tiny truth mesh against perturbed copies
+whose answers are known: a rigid misalignment that ICP must undo, a missing quarter of
+the wall, half of the points pushed off the wall, a surface shrunk inward."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from bench.geometry import Surface, geometry_scores, wall_grid, write_heatmap
+from bench.metrics.trajectory import Similarity
+from bench.score import traversed_range, truth_wall_points
+from bench.truth import load_truth
+
+
+@pytest.fixture(scope="module")
+def truth(tiny_dataset):
+    return load_truth(tiny_dataset)
+
+
+@pytest.fixture(scope="module")
+def setup(truth):
+    tau = truth.tolerance()
+    s_range = traversed_range(truth)
+    wall = truth_wall_points(truth, *s_range, spacing=tau / 2)
+    vertices, triangles = truth.surface()
+    return tau, s_range, wall, vertices, triangles
+
+
+@pytest.fixture(scope="module")
+def samples(truth, setup):
+    """Points on the truth mesh every τ/2: dense enough to be complete at τ."""
+    from bench.metrics.surface import sample_mesh
+
+    tau, _, _, v, t = setup
+    return sample_mesh(v, t, tau / 2, seed=2)
+
+
+def values(result) -> dict[str, float]:
+    return {m["name"]: m["value"] for m in result.metrics}
+
+
+def rotation_z(deg: float) -> np.ndarray:
+    a = math.radians(deg)
+    return np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+
+
+def test_tolerance_is_one_percent_of_the_bore(truth):
+    assert truth.tolerance() == pytest.approx(0.01 * 0.020)
+
+
+def test_the_truth_itself_scores_perfectly(truth, setup, samples):
+    tau, _, wall, v, t = setup
+    v_ = values(geometry_scores(truth, Surface(samples, v, t, "mesh"), wall, None, tau))
+    assert v_["geometry.accuracy_p95"] < 1e-6 and v_["geometry.completeness_mean"] < 1e-6
+    assert v_["geometry.fscore"] == pytest.approx(1.0)
+
+
+def test_icp_undoes_a_small_rigid_misalignment(truth, setup, samples):
+    tau, _, wall, v, t = setup
+    # 0.3° about the pipe axis' normal and 0.1 mm (half of τ): within ICP's reach.
+    axis = np.asarray(truth.centreline["points"]).mean(0)
+    rot = rotation_z(0.3)
+    off = Similarity(1.0, rot, axis - rot @ axis + np.array([1e-4, 0, 0]))
+    moved = Surface(off.apply(samples), off.apply(v), t, "mesh")
+    plain = values(geometry_scores(truth, moved, wall, None, tau, icp=False))
+    result = geometry_scores(truth, moved, wall, None, tau)
+    fixed = values(result)
+    assert plain["geometry.accuracy_median"] > 5e-5
+    assert fixed["geometry.accuracy_median"] < 0.2 * plain["geometry.accuracy_median"]
+    assert fixed["geometry.fscore"] > 0.99
+    icp = result.metrics[0]["params"]
+    assert icp["alignment"].endswith("ICP at τ")
+    assert icp["icp_rotation_deg"] == pytest.approx(0.3, abs=0.1)
+
+
+def test_a_missing_quarter_of_the_wall_costs_a_quarter_of_the_recall(truth, setup, samples):
+    tau, _, wall, v, t = setup
+    theta = truth.theta_of(samples)
+    kept = Surface(samples[(theta >= math.pi / 2)])  # 90° of 360° removed
+    r = values(geometry_scores(truth, kept, wall, None, tau, icp=False))
+    assert r["geometry.recall"] == pytest.approx(0.75, abs=0.03)
+    assert r["geometry.completeness"] == r["geometry.recall"]
+    assert r["geometry.precision"] > 0.99
+    assert r["geometry.fscore"] == pytest.approx(2 * 0.75 / 1.75, abs=0.03)
+
+
+def test_points_pushed_off_the_wall_lower_precision_and_sign_the_deviation(truth, setup, samples):
+    tau, _, wall, v, t = setup
+    near = truth.nearest_centreline_points(samples)
+    tan = truth.tangent_at(truth.project_to_centreline(samples))
+    radial = samples - near
+    radial -= (radial * tan).sum(1, keepdims=True) * tan
+    radial /= np.linalg.norm(radial, axis=1, keepdims=True)
+    pushed = samples.copy()
+    pushed[::2] -= 3 * tau * radial[::2]  # every other point 3τ inside the wall
+    r = values(geometry_scores(truth, Surface(pushed), wall, None, tau, icp=False))
+    assert r["geometry.precision"] == pytest.approx(0.5, abs=0.02)
+    assert r["geometry.recall"] > 0.99  # the other half still covers the wall
+    assert r["geometry.deviation_min"] == pytest.approx(-3 * tau, rel=0.05)
+    assert r["geometry.deviation_mean"] == pytest.approx(-1.5 * tau, rel=0.05)
+    assert r["geometry.accuracy_mean"] == pytest.approx(1.5 * tau, rel=0.05)
+
+
+def test_the_heatmap_shows_the_missing_quarter(tmp_path, truth, setup, samples):
+    from pipeline.fileio import read_image
+
+    tau, s_range, wall, v, t = setup
+    theta = truth.theta_of(samples)
+    result = geometry_scores(
+        truth, Surface(samples[theta >= math.pi / 2]), wall, None, tau, icp=False
+    )
+    grid = wall_grid(truth, result.wall, result.completeness, s_range, (20, 36))
+    assert np.nanmean(grid[:, :9]) > 3 * tau  # θ in [0, 90°): far from anything
+    assert np.nanmean(grid[:, 9:]) < 0.4 * tau  # points every τ/2: about τ/4 apart
+    write_heatmap(tmp_path / "h.png", truth, result, s_range, tau)
+    image = read_image(tmp_path / "h.png")
+    half = image.shape[1] // 2
+    left = image[:, :half].astype(float).mean(2)
+    q = left.shape[1] // 4
+    assert left[:, :q].mean() > left[:, q:].mean() + 50  # bright where the wall is missing

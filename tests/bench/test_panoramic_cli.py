@@ -1,0 +1,160 @@
+"""The panoramic method of 000 end to end through the CLI on `tiny-360`, and bad input.
+
+Sanity bounds only: accuracy goals are measured by the bench on the real-sized presets
+(docs/results-000.md)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BOREBENCH = Path(sys.executable).with_name("borebench")
+
+GEOMETRY = {
+    "geometry.accuracy_mean",
+    "geometry.accuracy_median",
+    "geometry.accuracy_sigma",
+    "geometry.accuracy_p95",
+    "geometry.deviation_mean",
+    "geometry.deviation_max",
+    "geometry.deviation_min",
+    "geometry.deviation_sigma",
+    "geometry.completeness_mean",
+    "geometry.completeness",
+    "geometry.precision",
+    "geometry.recall",
+    "geometry.fscore",
+}
+
+
+def borebench(*args):
+    return subprocess.run([str(BOREBENCH), *args], capture_output=True, text=True, timeout=900)
+
+
+@pytest.fixture(scope="module")
+def panoramic_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiny360") / "out"
+    result = borebench("run", "tiny-360", "--method", "panoramic", "-o", str(out), "--spp", "4")
+    assert result.returncode == 0, result.stderr[-3000:]
+    return out
+
+
+def metric_values(run: Path) -> dict[str, float]:
+    scores = json.loads((run / "scores.json").read_text())
+    return {m["name"]: m["value"] for m in scores["metrics"]}
+
+
+def test_panoramic_runs_every_stage_and_is_scored(panoramic_run):
+    run = panoramic_run / "run"
+    record = json.loads((run / "run.json").read_text())
+    assert record["status"] == "complete", record.get("reason")
+    assert set(record["timings_s"]) >= {"frames", "reproject", "sfm", "scale", "dense", "fuse"}
+    assert record["dense"]["path"] == "cpu-sgbm+tsdf"
+    views = json.loads((run / "views.json").read_text())
+    assert len(views["views"]) == 9 and "up" not in views["views"]  # the rope's face dropped
+    assert views["scheme"]["widen"] == "down"
+    sfm = json.loads((run / "sfm.json").read_text())
+    assert sfm["rig"]["intrinsics"] == "fixed" and sfm["rig"]["sensor_from_rig"] == "fixed"
+    for name in ("sparse/images.bin", "mesh.ply", "dense.ply", "geometry_heatmap.png"):
+        assert (run / name).is_file(), name
+    v = metric_values(run)
+    assert set(v) >= GEOMETRY
+    assert v["trajectory.registered_fraction"] >= 0.8
+    assert v["trajectory.ate_rmse_sim3"] < 0.01 * 0.3  # 1 % of the shaft's diameter
+    assert v["geometry.fscore"] > 0.3 and v["geometry.accuracy_median"] < 0.02 * 0.3
+
+
+def test_the_side_view_baseline_has_one_view(panoramic_run, tmp_path):
+    out = tmp_path / "side"
+    result = borebench(
+        "reconstruct",
+        str(panoramic_run / "dataset"),
+        "--method",
+        "panoramic-side-view",
+        "-o",
+        str(out),
+    )
+    views = json.loads((out / "views.json").read_text())
+    assert list(views["views"]) == ["front"]  # across the shaft
+    record = json.loads((out / "run.json").read_text())
+    assert (result.returncode == 0) == (record["status"] == "complete")
+
+
+def observed_copy(panoramic_run: Path, tmp_path: Path) -> Path:
+    obs = tmp_path / "observed"
+    shutil.copytree(panoramic_run / "dataset" / "observed", obs)
+    return obs
+
+
+def test_a_video_that_is_not_2_to_1_fails_in_one_line(panoramic_run, tmp_path):
+    obs = observed_copy(panoramic_run, tmp_path)
+    cam = json.loads((obs / "camera.json").read_text())
+    cam.update(width=900, params=[900, cam["height"]])
+    (obs / "camera.json").write_text(json.dumps(cam))
+    result = borebench("reconstruct", str(obs), "--method", "panoramic", "-o", str(tmp_path / "r"))
+    assert result.returncode == 1
+    assert "camera.json" in result.stderr and "2:1 EQUIRECTANGULAR" in result.stderr
+    record = json.loads((tmp_path / "r" / "run.json").read_text())
+    assert record["status"] == "failed" and "2:1" in record["reason"]
+
+
+def test_too_few_panoramas_fail_the_run(panoramic_run, tmp_path):
+    out = tmp_path / "r"
+    result = borebench(
+        "reconstruct",
+        str(panoramic_run / "dataset"),
+        "--method",
+        "panoramic",
+        "-o",
+        str(out),
+        "--set",
+        "frames.per_second=0.1",
+    )
+    assert result.returncode == 1
+    record = json.loads((out / "run.json").read_text())
+    assert record["status"] == "failed" and "at least 3" in record["reason"]
+    assert (out / "views.json").is_file()  # what was done is kept
+
+
+def test_too_little_registered_fails_with_the_reason(panoramic_run, tmp_path):
+    out = tmp_path / "r"
+    result = borebench(
+        "reconstruct",
+        str(panoramic_run / "dataset"),
+        "--method",
+        "panoramic",
+        "-o",
+        str(out),
+        "--set",
+        "sfm.min_matches=100000",
+    )
+    assert result.returncode == 1
+    record = json.loads((out / "run.json").read_text())
+    assert record["status"] == "failed" and "registered" in record["reason"]
+    assert (out / "sfm.json").is_file()
+
+
+def test_fusion_with_no_depth_is_an_error(tmp_path):
+    from pipeline import fuse
+    from pipeline.fileio import InputError
+
+    dense = tmp_path / "dense"
+    dense.mkdir()
+    (dense / "depths.json").write_text(
+        json.dumps(
+            {
+                "path": "cpu-sgbm",
+                "z_range_m": [0.1, 1.0],
+                "depths": [{"name": "a", "valid_fraction": 0.0}],
+            }
+        )
+    )
+    insp = tmp_path / "inspection.json"
+    insp.write_text(json.dumps({"section": "round", "diameter_m": 0.3, "frame_rate_hz": 2}))
+    with pytest.raises(InputError, match="no depth map holds any depth"):
+        fuse.main(fuse.confs["tsdf"], dense, insp, tmp_path)

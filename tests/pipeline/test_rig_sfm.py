@@ -1,0 +1,43 @@
+"""The rig of the nine views as pycolmap gets it: reference sensor, relative rotations."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.reproject import confs, nine_views, pinhole, resolve_scheme
+from pipeline.rig_sfm import rig_config, split_view_name
+
+
+def views_json_like():
+    scheme = nine_views(resolve_scheme(confs["paper"], "transverse", "rope"))
+    out = {}
+    for name, (rot, fov) in scheme.items():
+        cam = pinhole(64, fov)
+        out[name] = {
+            "camera": {"model": "PINHOLE", "width": 64, "height": 64, "params": list(cam.params)},
+            "cam_from_rig_rotation": rot.tolist(),
+        }
+    return out
+
+
+def test_rig_config_turns_each_view_from_the_reference_by_its_rotation():
+    views = views_json_like()
+    config = rig_config(views)
+    cams = config.cameras
+    assert len(cams) == 9 and cams[0].ref_sensor and not any(c.ref_sensor for c in cams[1:])
+    ref = np.array(views["front"]["cam_from_rig_rotation"])
+    for cam, (name, v) in zip(cams, views.items(), strict=True):
+        assert cam.image_prefix == f"{name}/"
+        assert cam.camera.width == 64 and np.allclose(cam.camera.params, v["camera"]["params"])
+        if cam.ref_sensor:
+            continue
+        rel = cam.cam_from_rig.rotation.matrix()
+        # cam_from_ref · ref_from_pano = cam_from_pano, with no translation (one centre)
+        assert np.allclose(rel @ ref, np.array(v["cam_from_rig_rotation"]), atol=1e-9)
+        assert np.allclose(cam.cam_from_rig.translation, 0)
+    down = next(c for c in cams if c.image_prefix == "down/")
+    assert down.camera.params[0] < cams[0].camera.params[0]  # widened to 120°
+
+
+def test_view_names_split_into_view_and_frame():
+    assert split_view_name("front-left/000010.png") == ("front-left", "000010.png")
