@@ -159,7 +159,7 @@ def scenes() -> None:
         from sim.spec import SCENES_DIR, load_spec
         from sim.summary import scene_line
 
-        for path in sorted(SCENES_DIR.glob("*.toml")):
+        for path in sorted(SCENES_DIR.glob("*.toml"), key=lambda p: p.stem):
             console.print(scene_line(load_spec(path)), highlight=False, soft_wrap=True)
     except _known_errors() as exc:
         _fail(exc)

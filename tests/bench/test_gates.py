@@ -340,12 +340,14 @@ def test_known_metrics():
     assert gates.is_known_metric("cost.unwrap_s") and gates.is_known_metric("cost.total_s")
     assert not gates.is_known_metric("cost.unwrap")
     assert not gates.is_known_metric("panorama.foo")
-    assert len(gates.KNOWN_METRICS) == 29
+    assert gates.is_known_metric("geometry.deviation_min")  # GOM-style, signed
+    assert gates.is_known_metric("geometry.completeness")
+    assert len(gates.KNOWN_METRICS) == 35
 
 
 def test_shipped_gates_load_and_pass_a_healthy_tiny_run():
     absolute, relative = gates.load_gates(SHIPPED)
-    assert {r.scene for r in absolute} == {"tiny", "copper-15mm"}
+    assert {r.scene for r in absolute} == {"tiny", "copper-15mm", "brick-well"}
     assert {(r.metric, r.max_increase, r.max_decrease) for r in relative} == {
         ("trajectory.ate_rmse_sim3", 0.10, None),
         ("surface.panorama_area", None, 0.02),

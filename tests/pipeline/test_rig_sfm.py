@@ -41,3 +41,12 @@ def test_rig_config_turns_each_view_from_the_reference_by_its_rotation():
 
 def test_view_names_split_into_view_and_frame():
     assert split_view_name("front-left/000010.png") == ("front-left", "000010.png")
+
+
+def test_overlapping_views_of_one_panorama():
+    from pipeline.rig_sfm import overlapping_view_pairs
+
+    pairs = set(overlapping_view_pairs(views_json_like(), 10.0))
+    assert ("front", "front-right") in pairs and ("front", "down") in pairs  # 45° apart; 120° view
+    assert ("front", "right") not in pairs  # two 90° cube faces only share an edge
+    assert len(pairs) == 16  # 8 between neighbouring horizontals, 8 with the widened view
