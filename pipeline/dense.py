@@ -33,7 +33,11 @@ confs: dict[str, dict[str, Any]] = {
         "min_angle_deg": 60.0,
         "depth_sizes": [0.2, 2.0],
         "block": 5,
-        "subpixel_rounds": 2,  # refine_disparity rounds (0: SGBM's own sub-pixel step)
+        # Rounds of stereo.refine_disparity after SGBM (0: SGBM's own sub-pixel step). It
+        # fixes SGBM's pull to integers on a clean slanted plane (tests), but on rendered
+        # brick-well it made the mesh worse (accuracy median 1.7 mm against 1.0 mm, F-score
+        # 0.98 against 0.99): render noise and video compression outweigh the bias there.
+        "subpixel_rounds": 0,
     },
 }
 

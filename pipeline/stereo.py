@@ -93,6 +93,18 @@ def sgbm_disparity(
     return disp
 
 
+def local_contrast(image: np.ndarray, window: int) -> np.ndarray:
+    """Grey image with its local mean removed and divided by its local deviation: squared
+    differences of these ignore the exposure change between two panoramas (auto-exposure),
+    which SGBM's Birchfield-Tomasi cost on Sobel-filtered images also ignores."""
+    import cv2
+
+    g = (cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image).astype(np.float32)
+    mean = cv2.boxFilter(g, -1, (window, window))
+    var = cv2.boxFilter(g * g, -1, (window, window)) - mean * mean
+    return (g - mean) / np.sqrt(np.maximum(var, 1.0))
+
+
 def refine_disparity(
     left: np.ndarray, right: np.ndarray, disp: np.ndarray, window: int = 7, rounds: int = 2
 ) -> np.ndarray:
@@ -103,10 +115,7 @@ def refine_disparity(
     everywhere): on a plane tilted by 6° it was off by 0.25 px, 3 % of the depth."""
     import cv2
 
-    grey = [
-        (cv2.cvtColor(x, cv2.COLOR_RGB2GRAY) if x.ndim == 3 else x).astype(np.float32)
-        for x in (left, right)
-    ]
+    grey = [local_contrast(x, 2 * window + 1) for x in (left, right)]
     h, w = disp.shape
     xs, ys = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
     found = np.isfinite(disp)
