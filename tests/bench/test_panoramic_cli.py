@@ -103,40 +103,30 @@ def test_a_video_that_is_not_2_to_1_fails_in_one_line(panoramic_run, tmp_path):
     assert record["status"] == "failed" and "2:1" in record["reason"]
 
 
-def test_too_few_panoramas_fail_the_run(panoramic_run, tmp_path):
-    out = tmp_path / "r"
+def failed_run(panoramic_run: Path, out: Path, change: str) -> dict:
+    """run.json of `panoramic` on the tiny-360 dataset with one stage key changed,
+    checked to exit 1 with status failed."""
     result = borebench(
         "reconstruct",
         str(panoramic_run / "dataset"),
-        "--method",
-        "panoramic",
-        "-o",
-        str(out),
-        "--set",
-        "frames.per_second=0.1",
+        *("--method", "panoramic", "-o", str(out), "--set", change),
     )
     assert result.returncode == 1
     record = json.loads((out / "run.json").read_text())
-    assert record["status"] == "failed" and "at least 3" in record["reason"]
-    assert (out / "views.json").is_file()  # what was done is kept
+    assert record["status"] == "failed"
+    return record
+
+
+def test_too_few_panoramas_fail_the_run(panoramic_run, tmp_path):
+    record = failed_run(panoramic_run, tmp_path / "r", "frames.per_second=0.1")
+    assert "at least 3" in record["reason"]
+    assert (tmp_path / "r" / "views.json").is_file()  # what was done is kept
 
 
 def test_too_little_registered_fails_with_the_reason(panoramic_run, tmp_path):
-    out = tmp_path / "r"
-    result = borebench(
-        "reconstruct",
-        str(panoramic_run / "dataset"),
-        "--method",
-        "panoramic",
-        "-o",
-        str(out),
-        "--set",
-        "sfm.min_matches=100000",
-    )
-    assert result.returncode == 1
-    record = json.loads((out / "run.json").read_text())
-    assert record["status"] == "failed" and "registered" in record["reason"]
-    assert (out / "sfm.json").is_file()
+    record = failed_run(panoramic_run, tmp_path / "r", "sfm.min_matches=100000")
+    assert "registered" in record["reason"]
+    assert (tmp_path / "r" / "sfm.json").is_file()
 
 
 def test_fusion_with_no_depth_is_an_error(tmp_path):
