@@ -208,6 +208,12 @@ def _render_args(job: Job, out: Path) -> list[str]:
     return args
 
 
+def reconstruct_args(job: Job, dataset: Path, run: Path) -> list[str]:
+    """`borebench reconstruct` arguments of a job, with its scene's stage changes."""
+    changes = [arg for item in job.set for arg in ("--set", item)]
+    return ["reconstruct", str(dataset), "--method", job.method, "-o", str(run), *changes]
+
+
 def run_job(job: Job, sweep_dir: str) -> dict[str, Any]:
     """Render (or reuse), reconstruct and score one job; never raises for a job's own
     failure: the record says status and reason. Returns {"job": record, "scores": …}."""
@@ -235,8 +241,7 @@ def run_job(job: Job, sweep_dir: str) -> dict[str, Any]:
             ok, reason, killed = _step(_render_args(job, dataset), deadline, log_file)
     if ok:
         ok, reason, killed = _step(
-            ["reconstruct", str(dataset), "--method", job.method, "-o", str(run)]
-            + [arg for item in job.set for arg in ("--set", item)],
+            reconstruct_args(job, dataset, run),
             deadline,
             log_file,
         )

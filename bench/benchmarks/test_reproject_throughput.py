@@ -20,10 +20,8 @@ from pipeline.reproject import (
 def test_equirect_to_nine_views_throughput(benchmark):
     pano = pycolmap.Camera(model="EQUIRECTANGULAR", width=3840, height=1920, params=[3840, 1920])
     views = nine_views(resolve_scheme(confs["paper"], "transverse", "rope"))
-    maps = {
-        n: view_maps(pano, pinhole(1024, fov)  # 000 made 1024 px views of 5.7K video, rot)
-        for n, (rot, fov) in views.items()
-    }
+    # 000 made 1024 px views of its 5.7K video.
+    maps = {n: view_maps(pano, pinhole(1024, fov), rot) for n, (rot, fov) in views.items()}
     image = np.random.default_rng(0).integers(0, 255, (1920, 3840, 3), dtype=np.uint8)
     out = benchmark(equirect_to_views, image, remap_tables(maps))
     assert len(out) == 9 and all(v.shape == (1024, 1024, 3) for v in out.values())

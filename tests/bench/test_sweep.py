@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from bench.history import History
-from bench.sweep import SweepError, expand, load_matrix, run_sweep
+from bench.sweep import SweepError, expand, load_matrix, reconstruct_args, run_sweep
 from sim.spec import SCENES_DIR
 
 
@@ -59,6 +59,9 @@ def test_shipped_matrices_load(name):
     assert jobs and len({j.key for j in jobs}) == len(jobs)
     if name == "nightly-360":  # the drain is sampled densely, as 000 did
         assert {j.set for j in jobs if j.scene == "pvc-drain"} == {("frames.per_second=10",)}
+        drain = next(j for j in jobs if j.scene == "pvc-drain")
+        args = reconstruct_args(drain, Path("d"), Path("r"))
+        assert args[-2:] == ["--set", "frames.per_second=10"] and args[:2] == ["reconstruct", "d"]
 
 
 @pytest.mark.slow
