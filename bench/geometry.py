@@ -17,7 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .metrics.surface import distance_stats, fscore, mesh_area, point_to_mesh, sample_mesh
+from .metrics.surface import (
+    distance_stats,
+    fscore,
+    mesh_area,
+    point_to_mesh,
+    raycasting_scene,
+    sample_mesh,
+)
 from .metrics.trajectory import Similarity
 from .truth import Truth
 
@@ -53,12 +60,6 @@ def mesh_surface(vertices: np.ndarray, triangles: np.ndarray, tau: float) -> Sur
     return Surface(pts, vertices, triangles, "mesh")
 
 
-def compose(outer: np.ndarray, sim: Similarity) -> Similarity:
-    """A rigid 4×4 transform applied after a similarity, as one similarity."""
-    r, t = outer[:3, :3], outer[:3, 3]
-    return Similarity(sim.scale, r @ sim.rotation, r @ sim.translation + t)
-
-
 def icp_refine(points: np.ndarray, target: np.ndarray, tau: float) -> tuple[np.ndarray, dict]:
     """Rigid point-to-plane ICP of points onto target points (both already roughly
     aligned), correspondences within τ; the 4×4 transform and its fitness."""
@@ -91,23 +92,10 @@ def signed_deviation(points: np.ndarray, truth: Truth) -> np.ndarray:
     """Distance to the truth surface, signed + outside the wall, − inside it."""
     import open3d as o3d
 
-    vertices, triangles = truth.surface()
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(
-        o3d.core.Tensor(np.asarray(vertices, np.float32)),
-        o3d.core.Tensor(np.asarray(triangles, np.uint32)),
-    )
+    scene = raycasting_scene(*truth.surface())
     closest = scene.compute_closest_points(o3d.core.Tensor(np.asarray(points, np.float32)))
     near = closest["points"].numpy().astype(np.float64)
-    s = truth.project_to_centreline(near)
-    c = np.stack(
-        [
-            np.interp(s, truth.centreline["s"], np.asarray(truth.centreline["points"])[:, k])
-            for k in range(3)
-        ],
-        1,
-    )
-    outward = near - c
+    outward = near - truth.nearest_centreline_points(near)
     sign = np.sign(np.einsum("ij,ij->i", points - near, outward))
     return sign * np.linalg.norm(points - near, axis=1)
 
@@ -136,7 +124,7 @@ def geometry_scores(
     params: dict = {"points": len(surface.points), "kind": surface.kind}
     if icp and len(surface.points) >= 10:
         move, info = icp_refine(surface.points, wall, tau)
-        surface = surface.moved(compose(move, Similarity(1.0, np.eye(3), np.zeros(3))))
+        surface = surface.moved(Similarity(1.0, move[:3, :3], move[:3, 3]))
         alignment += " + ICP at τ"
         params.update(info)
     params["alignment"] = alignment

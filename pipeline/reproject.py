@@ -225,7 +225,7 @@ def main(
                 for name, c in cams.items()
             },
             "frames": names,
-            "scheme": {k: v for k, v in resolved.items()},
+            "scheme": resolved,
         },
     )
     log.info("reproject: %d panoramas into %d views each", len(names), len(scheme))

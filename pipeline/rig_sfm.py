@@ -178,7 +178,9 @@ def panorama_model(
     by_frame: dict[str, list[pycolmap.Image]] = {}
     for i in rec.reg_image_ids():
         by_frame.setdefault(split_view_name(rec.images[i].name)[1], []).append(rec.images[i])
-    new_index: dict[tuple[int, int], tuple[int, int]] = {}  # (image, point2D) → new
+    # A view's keypoints follow those of the views before it in its panorama's image:
+    # view image id → (panorama image id, index of its first keypoint there).
+    placed: dict[int, tuple[int, int]] = {}
     for image_id, frame in enumerate(sorted(by_frame), start=1):
         keypoints, images = [], by_frame[frame]
         for im in images:
@@ -186,8 +188,7 @@ def panorama_model(
             cam_from_pano = np.array(views[view]["cam_from_rig_rotation"])
             xy = np.array([p.xy for p in im.points2D]).reshape(-1, 2)
             rays = np.c_[rec.cameras[im.camera_id].cam_from_img(xy), np.ones(len(xy))]
-            for k in range(len(xy)):
-                new_index[(im.image_id, k)] = (image_id, len(keypoints) + k)
+            placed[im.image_id] = (image_id, len(keypoints))
             keypoints.extend(equirect_pixels(pano, rays @ cam_from_pano))
         ref = images[0]
         view = split_view_name(ref.name)[0]
@@ -204,8 +205,9 @@ def panorama_model(
     for pid, point in rec.points3D.items():
         track = pycolmap.Track()
         for el in point.track.elements:
-            if (el.image_id, el.point2D_idx) in new_index:
-                track.add_element(*new_index[(el.image_id, el.point2D_idx)])
+            if el.image_id in placed:
+                image_id, first = placed[el.image_id]
+                track.add_element(image_id, first + el.point2D_idx)
         if track.length() >= 2:
             out.add_point3D_with_id(
                 pid, pycolmap.Point3D(xyz=point.xyz, color=point.color, track=track)

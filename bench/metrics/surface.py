@@ -13,8 +13,8 @@ import math
 import numpy as np
 
 
-def point_to_mesh(points: np.ndarray, vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """Unsigned distance of each point to a triangle mesh."""
+def raycasting_scene(vertices: np.ndarray, triangles: np.ndarray):
+    """Open3D's RaycastingScene of a triangle mesh (distances, closest points)."""
     import open3d as o3d
 
     scene = o3d.t.geometry.RaycastingScene()
@@ -22,7 +22,15 @@ def point_to_mesh(points: np.ndarray, vertices: np.ndarray, triangles: np.ndarra
         o3d.core.Tensor(np.asarray(vertices, np.float32)),
         o3d.core.Tensor(np.asarray(triangles, np.uint32)),
     )
+    return scene
+
+
+def point_to_mesh(points: np.ndarray, vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Unsigned distance of each point to a triangle mesh."""
+    import open3d as o3d
+
     query = o3d.core.Tensor(np.asarray(points, np.float32))
+    scene = raycasting_scene(vertices, triangles)
     return scene.compute_distance(query).numpy().astype(np.float64)
 
 
