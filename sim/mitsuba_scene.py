@@ -12,10 +12,10 @@ import math
 import numpy as np
 
 from .camera_models import pixel_rays
-from .materials import WallMaps
 from .scene import SceneModel, platform_mesh
 from .sensors import register, set_pose
 from .spec import Spec
+from .wall import WallMaps
 
 SAMPLER = "multijitter"  # at 4 spp about as clean as 16 spp of independent samples
 WATER_COLOUR_CLEAR = np.array([0.02, 0.025, 0.02])

@@ -15,7 +15,8 @@ from collections.abc import Callable, Iterator
 import numpy as np
 
 from .atlas import AtlasGrid, fraction_of_theta
-from .materials import Patch, WallMaps, rgb8, smoothstep, sub_seed
+from .colour import rgb8, smoothstep
+from .noise import Patch, sub_seed
 from .spec import (
     Bend,
     Corrosion,
@@ -30,6 +31,7 @@ from .spec import (
     Slot,
     Spec,
 )
+from .wall import WallMaps
 
 log = logging.getLogger(__name__)
 

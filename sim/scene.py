@@ -19,11 +19,11 @@ from .camera_models import CameraModel, camera_from_spec
 from .centreline import Centreline, build_centreline
 from .geometry import TriMesh, atlas_grid, build_cap, build_wall, build_water, mesh_edge
 from .lighting import led_poses, travel_axes
-from .materials import WallMaps, make_wall_maps
 from .motion import Trajectory, make_trajectory
 from .paint import paint_features
 from .seeding import stream_seed
 from .spec import Spec
+from .wall import WallMaps, make_wall_maps
 
 log = logging.getLogger(__name__)
 

@@ -19,6 +19,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from .materials import MATERIALS
 from .units import Angle, Frequency, Intensity, Length, Radiance, Resolution, Speed, Time
 
 SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
@@ -147,13 +148,17 @@ class Pipe(_Model):
 
 Richness = Literal["poor", "medium", "rich"]
 RICHNESS_LEVELS: dict[str, float] = {"poor": 0.15, "medium": 0.5, "rich": 0.9}
+# The material registry's names: a new recipe is accepted (and documented) with no edit here.
+MaterialName = Literal[tuple(MATERIALS)]
 
 
 class Wall(_Model):
     """The inner wall surface: material, texture richness and atlas resolution."""
 
-    material: Literal["brick", "pvc", "cement", "copper", "stainless", "corroded_steel"] = Field(
-        description="Wall material; decides colour, relief, roughness and metalness."
+    material: MaterialName = Field(
+        description="Wall material; decides colour, relief, roughness and metalness: "
+        + ", ".join(f"`{name}` ({m.summary})" for name, m in MATERIALS.items())
+        + "."
     )
     richness: Richness | Annotated[float, Field(ge=0, le=1)] = Field(
         "medium",

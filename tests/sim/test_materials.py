@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 
 from sim.atlas import AtlasGrid
-from sim.materials import MATERIALS, WallMaps, linear_to_srgb, make_wall_maps
+from sim.colour import linear_to_srgb
+from sim.materials import MATERIALS
 from sim.spec import Wall
+from sim.wall import WallMaps, make_wall_maps
 
 MATERIAL_NAMES = sorted(MATERIALS)
 

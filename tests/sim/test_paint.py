@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from sim.atlas import AtlasGrid, box_fraction_of_theta
-from sim.materials import WallMaps
 from sim.paint import paint_features, section_size_at
 from sim.spec import Spec, parse_spec
+from sim.wall import WallMaps
 
 PX_PER_MM = 2
 DIAMETER = 0.1
