@@ -11,7 +11,7 @@ import pytest
 from sim.atlas import AtlasGrid
 from sim.colour import linear_to_srgb
 from sim.materials import MATERIALS
-from sim.spec import Wall
+from sim.spec import SpecError, Wall, parse_spec
 from sim.wall import WallMaps, make_wall_maps
 
 MATERIAL_NAMES = sorted(MATERIALS)
@@ -86,10 +86,12 @@ def seam_rank(field: np.ndarray) -> float:
 @pytest.mark.parametrize("material", MATERIAL_NAMES)
 def test_wall_is_seamless_around_the_pipe(material):
     grid = make_grid(0.12, 0.2, 3)
-    maps = make_wall_maps(make_wall(material, "rich", 3), grid, 5)
-    # The step across the seam is like any other step between neighbouring columns.
-    assert seam_rank(luminance(maps)) < 0.98
-    assert seam_rank(maps.height) < 0.98
+    walls = [make_wall_maps(make_wall(material, "rich", 3), grid, seed) for seed in (5, 6, 7)]
+    # The step across the seam is like any other step between neighbouring columns. One
+    # wall may have a feature edge (a formwork seam, a die line) on θ = 0 by chance; a
+    # seam would rank at the top in every wall.
+    assert np.median([seam_rank(luminance(maps)) for maps in walls]) < 0.98
+    assert np.median([seam_rank(maps.height) for maps in walls]) < 0.98
 
 
 def test_row_chunks_and_grid_origin_do_not_change_the_wall():
@@ -226,3 +228,23 @@ def test_texel_count_drives_the_cost_not_the_physical_size():
     maps = make_wall_maps(make_wall("corroded_steel", "rich", 0.2), grid, 1)
     assert maps.albedo.shape == (100, 200, 3)
     assert math.isfinite(float(maps.height.sum()))
+
+
+def test_the_spec_accepts_exactly_the_registered_materials(tiny_dict):
+    for name in MATERIALS:
+        assert make_wall(name).material == name
+    tiny_dict["wall"]["material"] = "marble"
+    with pytest.raises(SpecError) as info:
+        parse_spec(tiny_dict, "scenes/test.toml")
+    message = str(info.value)
+    assert message.startswith("scenes/test.toml: wall.material: ")
+    assert "\n" not in message
+    assert all(f"'{name}'" in message for name in MATERIALS)
+
+
+def test_every_material_has_a_summary_shown_in_the_spec_reference():
+    from sim.spec_docs import reference
+
+    row = next(line for line in reference().splitlines() if line.startswith("| `material` |"))
+    for name, material in MATERIALS.items():
+        assert material.summary and f"`{name}` ({material.summary})" in row
