@@ -1,74 +1,75 @@
 """A static HTML report of one benchmark sweep, built from the results history.
 
-The page is self-contained (inline CSS, hand-written inline SVG, a few lines of inline script,
-no external resources) and sits next to an img/ folder of thumbnails, so it opens from a file
-system or any static file server. Jobs' folders are linked by relative hrefs: the report keeps
-working when the sweep folder and the report move together.
+The page is rendered by the jinja2 templates in bench/templates/ (autoescaped) and is
+self-contained: inline CSS, a few lines of inline script, the trend plots as inline SVG drawn
+by matplotlib, no external resources. It sits next to an img/ folder of thumbnails, so it
+opens from a file system or any static file server. Jobs' folders are linked by relative
+hrefs: the report keeps working when the sweep folder and the report move together. Which
+metrics make the table and the trends, their units and how values are shown all come from
+bench.catalogue. docs/report.md describes the page.
 """
 
 from __future__ import annotations
 
-import html
+import io
 import logging
-import math
 import os
 import re
 import statistics
 import urllib.parse
+import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 from typing import Any, NamedTuple
 
+import jinja2
+import matplotlib
 import numpy as np
+from markupsafe import Markup
+from matplotlib.figure import Figure
 
-from .history import History, write_text_atomically
+from formats.errors import BoreBenchError
+from formats.files import write_bytes, write_text
+
+from . import catalogue
+from .history import History
 
 log = logging.getLogger(__name__)
 
-DEFAULT_TRENDS: tuple[str, ...] = (
-    "trajectory.ate_rmse_sim3",
-    "surface.panorama_coverage",
-    "panorama.displacement_median",
-    "cost.total_s",
-)
-
-# Metric name -> column header of the per-job table, in column order.
-KEY_METRICS: tuple[tuple[str, str], ...] = (
-    ("trajectory.registered_fraction", "registered fraction"),
-    ("trajectory.ate_rmse_sim3", "ATE sim3"),
-    ("surface.panorama_coverage", "panorama coverage"),
-    ("panorama.displacement_median", "displacement median"),
-    ("panorama.displacement_p95", "displacement p95"),
-    ("surface.mesh_coverage", "mesh coverage"),
-    ("surface.panorama_area", "panorama area"),
-    ("fit.diameter_error", "fit diameter error"),
-    ("cost.total_s", "total time"),
-)
-
 THUMB_S_PX = 800  # the longest a thumbnail may be along s (its width once rotated)
 JPEG_QUALITY = 85
-MISSING = "—"
-PALETTE = (
-    "#1f77b4",
-    "#ff7f0e",
-    "#2ca02c",
-    "#d62728",
-    "#9467bd",
-    "#8c564b",
-    "#e377c2",
-    "#7f7f7f",
-    "#bcbd22",
-    "#17becf",
-)
+LEGEND_CHARS = 28  # longer series labels are shortened in the legend (full text on hover)
+SWEEP_CHARS = 18  # the same for sweep names under the x axis
+MAX_SWEEP_TICKS = 10
 
-# SVG plot geometry (px): the plot area's edges, then where the legend starts.
-SVG_W, SVG_H = 560, 280
-PLOT_L, PLOT_R, PLOT_T, PLOT_B = 70, 370, 20, 210
-LEGEND_X = 384
+SVG_NS = "http://www.w3.org/2000/svg"
+XLINK_NS = "http://www.w3.org/1999/xlink"
+# Serialise the plots with the default SVG namespace and an xlink: prefix, as browsers expect
+# of inline SVG (ElementTree would otherwise invent ns0:/ns1:).
+ET.register_namespace("", SVG_NS)
+ET.register_namespace("xlink", XLINK_NS)
+
+# matplotlib settings of the trend plots. Text stays text (fonttype none: the browser draws
+# it, a test can read it, the file stays small); "$" in a scene name is a dollar, not
+# mathtext; ids in the SVG are derived from a salt set per plot, so two inline plots never
+# share an id and a rebuild gives the same file.
+PLOT_RC: dict[str, Any] = {
+    "svg.fonttype": "none",
+    "text.parse_math": False,
+    "font.size": 9,
+    # The font matplotlib measures text with; the one name (not its long fallback list)
+    # in every <text> keeps each plot about 15 % smaller.
+    "font.sans-serif": ["DejaVu Sans"],
+    "axes.formatter.useoffset": False,  # "+1.2e3" offsets confuse readers of a trend
+    "axes.grid": True,
+    "grid.color": "#e4e4e4",
+}
+LINE_STYLES = ("-", "--", ":", "-.")  # after the 10 colours of the cycle, the next style
 
 
-class ReportError(Exception):
+class ReportError(BoreBenchError):
     """A report that cannot be built as asked (e.g. an unknown sweep)."""
 
 
@@ -90,6 +91,31 @@ class Point(NamedTuple):
     tip: str
 
 
+class Trend(NamedTuple):
+    """One trend plot as the page shows it."""
+
+    name: str
+    meaning: str
+    caption: str
+    svg: Markup
+
+
+class Thumb(NamedTuple):
+    """A thumbnail written under img/."""
+
+    name: str
+    width: int
+    height: int
+
+
+class Cell(NamedTuple):
+    """One image slot of a job's figure; `image` None shows a placeholder naming `source`."""
+
+    label: str
+    source: str
+    image: Thumb | None
+
+
 # --------------------------------------------------------------------------- entry point
 
 
@@ -97,15 +123,20 @@ def build_report(
     history_path: Path,
     out_dir: Path,
     sweep: str | None = None,
-    trend_metrics: Sequence[str] = DEFAULT_TRENDS,
+    trend_metrics: Sequence[str] | None = None,
 ) -> Path:
     """Write out_dir/index.html (atomically) and its thumbnails in out_dir/img/ for sweep
     `sweep` (default: the last one); returns the index path.
 
-    ReportError for a missing history file or an unknown sweep; HistoryError (from
-    bench.history) for a file that is not a results database.
+    `trend_metrics` defaults to the catalogue's trend metrics; an alias is plotted under its
+    catalogue name, an unknown name raises bench.catalogue.UnknownMetric. ReportError for a
+    missing history file or an unknown sweep; HistoryError (from bench.history) for a file
+    that is not a results database.
     """
     history_path, out_dir = Path(history_path), Path(out_dir)
+    if trend_metrics is None:
+        trend_metrics = catalogue.trends()
+    names = list(dict.fromkeys(catalogue.canonical(name) for name in trend_metrics))
     # History() would create an empty database where none exists: refuse first.
     if not history_path.is_file():
         raise ReportError(f"{history_path}: no such results history")
@@ -114,13 +145,14 @@ def build_report(
         info = _sweep_info(hist, sweep_id)
         jobs = sorted(hist.jobs(sweep_id), key=_job_order)
         metrics = hist.metrics(sweep_id)
-        trends = {name: _trend(hist, name) for name in trend_metrics}
+        trend_rows = {name: _trend_rows(hist, name) for name in names}
     img_dir = out_dir / "img"
     img_dir.mkdir(parents=True, exist_ok=True)
     figures = _figures(jobs, history_path, out_dir, img_dir)
+    trends = [trend(name, rows) for name, rows in trend_rows.items()]
     page = render_page(info, history_path, jobs, metrics, trends, figures)
     index = out_dir / "index.html"
-    write_text_atomically(index, page)
+    write_text(index, page)
     log.info("report of sweep %r (%d jobs) written to %s", info.name, len(jobs), index)
     return index
 
@@ -143,225 +175,219 @@ def _job_order(job: Mapping[str, Any]) -> tuple:
     return (job["scene"], job["method"], seed is None, seed if seed is not None else 0)
 
 
-def _trend(hist: History, name: str) -> tuple[str | None, list[dict]]:
-    """(unit, rows) of one metric over the whole history."""
-    return hist.metric_unit(name), hist.metric_over_time(name)
+def _trend_rows(hist: History, name: str) -> list[dict]:
+    """One metric over the whole history, rows recorded under its aliases included (an older
+    history wrote geometry.completeness for geometry.recall). A job that has both keeps
+    the row of the catalogue name."""
+    rows = hist.metric_over_time(name)
+    aliases = catalogue.info(name).aliases
+    if not aliases:
+        return rows
 
+    def job(row: Mapping) -> tuple:
+        return row["sweep"], row["scene"], row["method"], row["seed"]
 
-# --------------------------------------------------------------------------- values
-
-
-def shown(value: float | None, unit: str | None) -> tuple[str, str]:
-    """(value, unit) as people read them (bench.cli.display); a dash for no value."""
-    # Imported here: bench.cli is the command line and may import this module itself.
-    from .cli import display
-
-    unit = unit or "1"
-    if value is None:
-        return MISSING, display(0.0, unit)[1]
-    return display(value, unit)
-
-
-def _esc(value: Any) -> str:
-    return html.escape("" if value is None else str(value), quote=True)
-
-
-def _unit_suffix(unit: str) -> str:
-    # "1" is a plain number (a fraction): no unit worth showing.
-    return "" if unit in ("", "1") else unit
+    seen = {job(row) for row in rows}
+    for alias in aliases:
+        rows += [row for row in hist.metric_over_time(alias) if job(row) not in seen]
+    # Stable: within a sweep the catalogue name's rows stay first.
+    return sorted(rows, key=lambda row: row["started"])
 
 
 # --------------------------------------------------------------------------- tables
 
 
-def metrics_table(jobs: Sequence[Mapping], metrics: Iterable[Mapping]) -> str:
-    """The per-job table of KEY_METRICS: one row per job, sorted as given."""
-    by_job: dict[str, dict[str, tuple[float | None, str | None]]] = {}
-    units: dict[str, str | None] = {}
+def _unit_text(unit: str) -> str:
+    return "" if unit == "1" else unit  # a plain number (a fraction) has no unit worth showing
+
+
+def metric_values(metrics: Iterable[Mapping]) -> dict[str, dict[str, float | None]]:
+    """{job key: {catalogue name: value}} of a sweep's metric rows. Aliases count as their
+    catalogue name; unknown names are left out with one log line each."""
+    by_job: dict[str, dict[str, float | None]] = {}
+    unknown: dict[str, int] = {}
     for m in metrics:
-        # A metric recorded twice for one job (params variants): the first one counts.
-        by_job.setdefault(m["key"], {}).setdefault(m["name"], (m["value"], m["unit"]))
-        if m["unit"] is not None:
-            units.setdefault(m["name"], m["unit"])
-    head = "".join(
-        f'<th title="{_esc(name)}">{_esc(label)}'
-        f'<br><span class="unit">{_esc(_unit_suffix(shown(None, units.get(name))[1]))}</span></th>'
-        for name, label in KEY_METRICS
-    )
-    body = "\n".join(_metrics_row(job, by_job.get(job["key"], {})) for job in jobs)
-    return (
-        '<table id="metrics">\n<thead><tr><th>scene</th><th>method</th><th>seed</th>'
-        f"<th>status</th>{head}</tr></thead>\n<tbody>\n{body}\n</tbody>\n</table>"
-    )
+        try:
+            name = catalogue.canonical(m["name"])
+        except catalogue.UnknownMetric:
+            unknown[m["name"]] = unknown.get(m["name"], 0) + 1
+            continue
+        # A metric recorded twice for one job (params variants, or a name and its alias):
+        # the first one counts.
+        by_job.setdefault(m["key"], {}).setdefault(name, m["value"])
+    for name, count in unknown.items():
+        log.warning(
+            "metric %r (%d rows) is not in the catalogue; left out of the report", name, count
+        )
+    return by_job
 
 
-def _metrics_row(job: Mapping, values: Mapping[str, tuple[float | None, str | None]]) -> str:
-    cells = []
-    for name, _label in KEY_METRICS:
-        value, unit = values.get(name, (None, None))
-        text, _ = shown(value, unit)
-        tip = f"{name} = {value!r} {unit or ''}".rstrip() if value is not None else name
-        cells.append(f'<td class="num" title="{_esc(tip)}">{_esc(text)}</td>')
-    status = job["status"]
-    return (
-        f'<tr class="{_esc(status)}"><td>{_esc(job["scene"])}</td><td>{_esc(job["method"])}</td>'
-        f'<td class="num">{_esc(job.get("seed"))}</td><td>{_esc(status)}</td>'
-        f"{''.join(cells)}</tr>"
-    )
-
-
-def failed_table(jobs: Sequence[Mapping]) -> str:
-    """The table of failed jobs and their reasons; a sentence when none failed."""
-    failed = [job for job in jobs if job["status"] == "failed"]
-    if not failed:
-        return '<p id="no-failures">No job failed.</p>'
-    rows = "\n".join(
-        f"<tr><td>{_esc(j['scene'])}</td><td>{_esc(j['method'])}</td>"
-        f'<td class="num">{_esc(j.get("seed"))}</td><td><code>{_esc(j["key"])}</code></td>'
-        f'<td><pre class="reason">{_esc(j.get("reason") or "(no reason recorded)")}</pre></td></tr>'
-        for j in failed
-    )
-    return (
-        '<table id="failed">\n<thead><tr><th>scene</th><th>method</th><th>seed</th>'
-        f"<th>key</th><th>reason</th></tr></thead>\n<tbody>\n{rows}\n</tbody>\n</table>"
-    )
+def table_rows(jobs: Sequence[Mapping], metrics: Iterable[Mapping]) -> list[dict[str, Any]]:
+    """The per-job table: for each job, one cell per catalogue column (text and tooltip)."""
+    values = metric_values(metrics)
+    rows = []
+    for job in jobs:
+        mine = values.get(job["key"], {})
+        cells = []
+        for column in catalogue.columns():
+            value = mine.get(column.name)
+            text, _ = catalogue.display(value, column.unit)
+            tip = column.name
+            if value is not None:  # the value as recorded (SI), for whoever needs every digit
+                tip = f"{column.name} = {value!r} {_unit_text(column.unit)}".rstrip()
+            cells.append({"text": text, "tip": tip})
+        rows.append({"job": job, "cells": cells})
+    return rows
 
 
 # --------------------------------------------------------------------------- trends
 
 
-def trend_series(rows: Iterable[Mapping], unit: str | None) -> tuple[list[str], dict]:
-    """(sweep names in time order, {"scene / method": [Point]}) with seeds folded by median."""
+def trend_series(rows: Iterable[Mapping], unit: str) -> tuple[list[str], dict[str, list[Point]]]:
+    """(sweep names in time order, {"scene / method": [Point]}) with seeds folded by median;
+    `unit` is the metric's SI unit, the points are in its display unit."""
     sweeps: list[str] = []
     values: dict[str, dict[int, list[float]]] = {}
-    commits: dict[int, str | None] = {}
+    commits: dict[int, str] = {}
     for row in rows:  # ordered by sweep start time (History.metric_over_time)
         if row["sweep"] not in sweeps:
             sweeps.append(row["sweep"])
         x = sweeps.index(row["sweep"])
-        commits.setdefault(x, row.get("git_commit"))
+        if row.get("git_commit"):  # a sweep's first known commit names it in the tooltips
+            commits.setdefault(x, row["git_commit"])
         # NULL (NaN) and infinite values have no place on an axis; the table shows them.
-        if row["value"] is not None and math.isfinite(row["value"]):
+        if row["value"] is not None and np.isfinite(row["value"]):
             label = f"{row['scene']} / {row['method']}"
             values.setdefault(label, {}).setdefault(x, []).append(row["value"])
     series = {}
     for label in sorted(values):
         points = []
         for x, vs in sorted(values[label].items()):
-            text, u = shown(statistics.median(vs), unit)
+            text, shown = catalogue.display(statistics.median(vs), unit)
             seeds = f", median of {len(vs)} seeds" if len(vs) > 1 else ""
-            commit = f" @ {commits[x][:10]}" if commits.get(x) else ""
-            tip = f"{sweeps[x]}{commit}: {label} = {text} {_unit_suffix(u)}{seeds}"
-            # The plotted number is the shown one (4 significant digits): plenty for a plot.
+            commit = f" @ {commits[x][:10]}" if x in commits else ""
+            tip = f"{sweeps[x]}{commit}: {label} = {text} {shown}".rstrip() + seeds
+            # The plotted number is the shown one (4 significant digits): plenty for a plot,
+            # and the tooltip says exactly the value under the pointer.
             points.append(Point(x, float(text), " ".join(tip.split())))
         series[label] = points
     return sweeps, series
-
-
-def _y_range(series: Mapping[str, Sequence[Point]]) -> tuple[float, float]:
-    ys = [p.y for points in series.values() for p in points]
-    lo, hi = min(ys), max(ys)
-    if hi == lo:  # one value: open a band around it so the line sits mid-plot
-        pad = abs(lo) * 0.1 or 1.0
-        lo, hi = lo - pad, hi + pad
-    return lo, hi
-
-
-def svg_line_plot(
-    title: str, unit: str, sweeps: Sequence[str], series: Mapping[str, Sequence[Point]]
-) -> str:
-    """An inline SVG line plot: axes, one polyline and its points (with tooltips) per series."""
-    # Taller than usual when the legend needs it: one 14 px line per series.
-    height = max(SVG_H, PLOT_T + 14 * len(series) + 10)
-    head = (
-        f'<svg class="trend" data-metric="{_esc(title)}" '
-        f'width="{SVG_W}" height="{height}" viewBox="0 0 {SVG_W} {height}" role="img" '
-        f'aria-label="{_esc(title)}"><title>{_esc(title)}</title>'
-    )
-    if not any(series.values()):
-        middle = f'x="{SVG_W // 2}" y="{SVG_H // 2}" text-anchor="middle"'
-        return f"{head}<text {middle}>no data</text></svg>"
-    lo, hi = _y_range(series)
-
-    def sx(x: int) -> float:
-        return (
-            (PLOT_L + PLOT_R) / 2
-            if len(sweeps) < 2
-            else PLOT_L + x * (PLOT_R - PLOT_L) / (len(sweeps) - 1)
-        )
-
-    def sy(y: float) -> float:
-        return PLOT_B - (y - lo) * (PLOT_B - PLOT_T) / (hi - lo)
-
-    parts = [head, _svg_axes(lo, hi, sweeps, sx, sy, unit)]
-    for i, (label, points) in enumerate(series.items()):
-        parts.append(_svg_series(i, label, points, sx, sy))
-    parts.append("</svg>")
-    return "".join(parts)
-
-
-def _svg_series(i: int, label: str, points: Sequence[Point], sx, sy) -> str:
-    """One series: its polyline, its points with tooltips, and its legend entry."""
-    colour = PALETTE[i % len(PALETTE)]
-    coords = " ".join(f"{sx(p.x):.1f},{sy(p.y):.1f}" for p in points)
-    parts = [
-        f'<polyline class="series" fill="none" stroke="{colour}" stroke-width="2" '
-        f'points="{coords}"/>'
-    ]
-    parts += [
-        f'<circle cx="{sx(p.x):.1f}" cy="{sy(p.y):.1f}" r="4" fill="{colour}">'
-        f"<title>{_esc(p.tip)}</title></circle>"
-        for p in points
-    ]
-    y = PLOT_T + 14 * i + 6
-    parts.append(
-        f'<rect x="{LEGEND_X}" y="{y - 8}" width="10" height="10" fill="{colour}"/>'
-        f'<text x="{LEGEND_X + 16}" y="{y + 1}" class="legend">{_esc(_short(label, 28))}'
-        f"<title>{_esc(label)}</title></text>"
-    )
-    return "".join(parts)
-
-
-def _svg_axes(lo: float, hi: float, sweeps: Sequence[str], sx, sy, unit: str) -> str:
-    parts = [
-        f'<line class="axis" x1="{PLOT_L}" y1="{PLOT_B}" x2="{PLOT_R}" y2="{PLOT_B}"/>',
-        f'<line class="axis" x1="{PLOT_L}" y1="{PLOT_T}" x2="{PLOT_L}" y2="{PLOT_B}"/>',
-        f'<text class="tick" x="14" y="{(PLOT_T + PLOT_B) / 2:.0f}" text-anchor="middle" '
-        f'transform="rotate(-90 14 {(PLOT_T + PLOT_B) / 2:.0f})">{_esc(_unit_suffix(unit))}</text>',
-    ]
-    for k in range(5):
-        v = lo + (hi - lo) * k / 4
-        y = sy(v)
-        parts.append(
-            f'<line class="grid" x1="{PLOT_L}" y1="{y:.1f}" x2="{PLOT_R}" y2="{y:.1f}"/>'
-            f'<text class="tick" x="{PLOT_L - 6}" y="{y + 4:.1f}" text-anchor="end">{v:.4g}</text>'
-        )
-    step = max(1, -(-len(sweeps) // 10))  # at most about ten sweep labels
-    for x in range(0, len(sweeps), step):
-        px = sx(x)
-        parts.append(
-            f'<text class="tick" x="{px:.1f}" y="{PLOT_B + 16}" text-anchor="end" '
-            f'transform="rotate(-30 {px:.1f} {PLOT_B + 16})">{_esc(_short(sweeps[x], 18))}'
-            f"<title>{_esc(sweeps[x])}</title></text>"
-        )
-    return "".join(parts)
 
 
 def _short(text: str, n: int) -> str:
     return text if len(text) <= n else text[: n - 1] + "…"
 
 
-def trends_section(trends: Mapping[str, tuple[str | None, list[dict]]]) -> str:
-    """One titled SVG plot per trend metric."""
-    blocks = []
-    for name, (unit, rows) in trends.items():
-        sweeps, series = trend_series(rows, unit)
-        shown_unit = shown(None, unit)[1]
-        blocks.append(
-            f'<div class="plot"><h3>{_esc(name)}</h3>'
-            f"{svg_line_plot(name, shown_unit, sweeps, series)}</div>"
+def _svg_id(name: str) -> str:
+    return "trend-" + re.sub(r"[^A-Za-z0-9]+", "-", name).strip("-")
+
+
+def trend_figure(
+    name: str, unit: str, sweeps: Sequence[str], series: Mapping[str, Sequence[Point]]
+) -> Figure:
+    """The matplotlib figure of one trend: a line with a marker per point for each series,
+    sweeps along x, the display unit up y, the legend right of the axes. Series k has the
+    gid `<id>-s<k>`, its legend text `<id>-l<k>`, where <id> is the plot's id."""
+    prefix = _svg_id(name)
+    fig = Figure(figsize=(5.2, max(2.8, 0.9 + 0.19 * len(series))))
+    ax = fig.add_subplot()
+    if not any(series.values()):
+        ax.set_axis_off()
+        ax.text(0.5, 0.5, "no data", ha="center", va="center", transform=ax.transAxes)
+        return fig
+    lines = []
+    for k, (label, points) in enumerate(series.items()):
+        (line,) = ax.plot(
+            [p.x for p in points],
+            [p.y for p in points],
+            marker="o",
+            markersize=5,
+            linewidth=1.5,
+            color=f"C{k % 10}",
+            linestyle=LINE_STYLES[k // 10 % len(LINE_STYLES)],
+            label=label,
+            gid=f"{prefix}-s{k}",
         )
-    return "\n".join(blocks)
+        lines.append(line)
+    step = -(-len(sweeps) // MAX_SWEEP_TICKS)
+    ticks = list(range(0, len(sweeps), step))
+    ax.set_xticks(ticks, [_short(sweeps[x], SWEEP_CHARS) for x in ticks], rotation=30, ha="right")
+    ax.set_xlim(-0.5, len(sweeps) - 0.5)
+    ax.set_ylabel(_unit_text(unit))
+    # Handles and labels given: matplotlib would leave out a label starting with "_" (a
+    # scene may be called that) and the legend's entries would no longer be the series'.
+    labels = [_short(label, LEGEND_CHARS) for label in series]
+    legend = ax.legend(lines, labels, loc="upper left", bbox_to_anchor=(1.02, 1), frameon=False)
+    for k, text in enumerate(legend.get_texts()):
+        text.set_gid(f"{prefix}-l{k}")
+    return fig
+
+
+def trend_svg(
+    name: str, unit: str, sweeps: Sequence[str], series: Mapping[str, Sequence[Point]]
+) -> str:
+    """One trend as an inline SVG element: matplotlib's drawing with a <title> per point
+    (its tooltip), per shortened legend entry and for the plot."""
+    with matplotlib.rc_context({**PLOT_RC, "svg.hashsalt": name}):
+        fig = trend_figure(name, unit, sweeps, series)
+        buffer = io.StringIO()
+        fig.savefig(buffer, format="svg", bbox_inches="tight", metadata={"Date": None})
+    root = ET.fromstring(buffer.getvalue())
+    for metadata in root.findall(f"{{{SVG_NS}}}metadata"):  # RDF about matplotlib: not needed
+        root.remove(metadata)
+    root.set("class", "trend")
+    root.set("data-metric", name)
+    root.set("role", "img")
+    root.set("aria-label", name)
+    _add_title(root, name, first=True)
+    prefix = _svg_id(name)
+    groups = {}
+    for group in root.iter(f"{{{SVG_NS}}}g"):
+        gid = group.attrib.pop("id", None)
+        # matplotlib names every group (figure_1, axes_1, …) alike in every plot, and
+        # nothing refers to them: ids must be unique in the page, so only ours stay.
+        if gid is not None and gid.startswith(f"{prefix}-"):
+            group.set("id", gid)
+            groups[gid] = group
+    if not any(series.values()):  # the "no data" plot
+        return ET.tostring(root, encoding="unicode")
+    for k, (label, points) in enumerate(series.items()):
+        line = groups[f"{prefix}-s{k}"]
+        # matplotlib draws a line's markers as one <use> each, in the order of the points.
+        markers = list(line.iter(f"{{{SVG_NS}}}use"))
+        if len(markers) == len(points):
+            for marker, point in zip(markers, points, strict=True):
+                _add_title(marker, point.tip)
+        else:  # a point not drawn (not finite): keep every tooltip, on the whole line
+            log.warning(
+                "%s: %d markers for %d points of %r", name, len(markers), len(points), label
+            )
+            _add_title(line, "\n".join(p.tip for p in points), first=True)
+        if _short(label, LEGEND_CHARS) != label:
+            _add_title(groups[f"{prefix}-l{k}"], label, first=True)
+    return ET.tostring(root, encoding="unicode")
+
+
+def _add_title(element: ET.Element, text: str, first: bool = False) -> None:
+    title = ET.Element(f"{{{SVG_NS}}}title")
+    title.text = text
+    if first:
+        element.insert(0, title)
+    else:
+        element.append(title)
+
+
+def trend(name: str, rows: Iterable[Mapping]) -> Trend:
+    """The trend plot of catalogue metric `name` from its rows over the history."""
+    info = catalogue.info(name)
+    sweeps, series = trend_series(rows, info.unit)
+    unit = _unit_text(info.display_unit)
+    caption = (
+        f"{info.label or name}{f' ({unit})' if unit else ''}: median over seeds per scene / "
+        f"method, {len(series)} series over {len(sweeps)} sweeps"
+    )
+    # Markup: the SVG's text was escaped where it was written (matplotlib, ElementTree).
+    return Trend(name, info.meaning, caption, Markup(trend_svg(name, unit, sweeps, series)))
 
 
 # --------------------------------------------------------------------------- thumbnails
@@ -419,51 +445,84 @@ def heatmap_thumbnail(heat: np.ndarray, size: tuple[int, int] | None) -> np.ndar
     return cv2.resize(rotated, (size[1], size[0]), interpolation=cv2.INTER_NEAREST)
 
 
-def _write_image(path: Path, image: np.ndarray) -> None:
+def _write_image(path: Path, image: np.ndarray) -> Thumb:
+    """Encode by the file's suffix and write atomically, like every file BoreBench writes."""
     import cv2
 
     params = [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY] if path.suffix == ".jpg" else []
-    if not cv2.imwrite(str(path), image, params):
-        raise OSError(f"{path}: could not write image")
+    ok, data = cv2.imencode(path.suffix, image, params)
+    if not ok:
+        raise OSError(f"{path}: could not encode image")
+    write_bytes(path, data.tobytes())
+    return Thumb(path.name, image.shape[1], image.shape[0])
 
 
 @dataclass
-class Figure:
-    """A complete job's thumbnails (file names under img/, None when missing) and folders."""
+class JobImages:
+    """A complete job's thumbnails (None when missing) and relative links to its folders."""
 
     job: Mapping[str, Any]
-    panorama: tuple[str, int, int] | None = None  # (file name, width, height)
-    atlas: tuple[str, int, int] | None = None
-    heatmap: tuple[str, int, int] | None = None
-    geometry: tuple[str, int, int] | None = None  # the wall heatmap of geometry errors
+    panorama: Thumb | None = None
+    atlas: Thumb | None = None
+    heatmap: Thumb | None = None
+    geometry: Thumb | None = None  # the wall heatmap of geometry errors
     dataset_href: str | None = None
     run_href: str | None = None
+
+    @property
+    def caption(self) -> str:
+        seed = self.job.get("seed")
+        return f"{self.job['scene']} / {self.job['method']}" + (
+            f" / seed {seed}" if seed is not None else ""
+        )
+
+    @property
+    def links(self) -> list[tuple[str, str | None]]:
+        return [("dataset", self.dataset_href), ("run", self.run_href)]
+
+    @property
+    def cells(self) -> list[Cell]:
+        """The image slots: panorama, atlas and displacement for a method that unwraps the
+        wall (or one that made nothing), the atlas beside the geometry heatmap for one that
+        only reconstructs geometry."""
+        atlas = Cell("truth atlas", "truth/atlas.png", self.atlas)
+        cells = [atlas]
+        if self.panorama or self.heatmap or not self.geometry:
+            cells = [
+                Cell("panorama", "panorama.png", self.panorama),
+                atlas,
+                Cell("displacement error", "panorama_displacement.png", self.heatmap),
+            ]
+        if self.geometry:
+            label = "geometry error: accuracy (top), completeness (bottom), 0 to 2τ"
+            cells.append(Cell(label, "geometry_heatmap.png", self.geometry))
+        return cells
 
 
 def _figures(
     jobs: Sequence[Mapping], history_path: Path, out_dir: Path, img_dir: Path
-) -> list[Figure]:
-    atlases: dict[Path, tuple[str, int, int] | None] = {}  # jobs of one scene share an atlas
-    figures = []
-    for index, job in enumerate(jobs):
-        if job["status"] == "complete":
-            figures.append(_figure(index, job, history_path, out_dir, img_dir, atlases))
-    return figures
+) -> list[JobImages]:
+    atlases: dict[Path, Thumb | None] = {}  # jobs of one scene share an atlas
+    return [
+        _job_images(index, job, history_path, out_dir, img_dir, atlases)
+        for index, job in enumerate(jobs)
+        if job["status"] == "complete"
+    ]
 
 
-def _figure(
+def _job_images(
     index: int,
     job: Mapping[str, Any],
     history_path: Path,
     out_dir: Path,
     img_dir: Path,
-    atlases: dict[Path, tuple[str, int, int] | None],
-) -> Figure:
+    atlases: dict[Path, Thumb | None],
+) -> JobImages:
     """Thumbnails of one complete job, written to img_dir; the atlas once per dataset."""
     stem = f"{index:03d}-{re.sub(r'[^A-Za-z0-9_.-]+', '-', job['key'])[:80]}"
     dataset = _resolve(job.get("dataset_dir"), history_path)
     run = _resolve(job.get("run_dir"), history_path)
-    fig = Figure(job, dataset_href=_href(dataset, out_dir), run_href=_href(run, out_dir))
+    fig = JobImages(job, dataset_href=_href(dataset, out_dir), run_href=_href(run, out_dir))
     fig.panorama = _save_thumb(run and run / "panorama.png", img_dir / f"{stem}-panorama.png")
     if dataset is not None:
         key = dataset.resolve()
@@ -474,17 +533,17 @@ def _figure(
         fig.atlas = atlases[key]
     heat = _read(run and run / "panorama_displacement.png")
     if heat is not None:
-        size = (fig.panorama[2], fig.panorama[1]) if fig.panorama else None
-        thumb = heatmap_thumbnail(heat, size)
-        _write_image(img_dir / f"{stem}-displacement.png", thumb)
-        fig.heatmap = (f"{stem}-displacement.png", thumb.shape[1], thumb.shape[0])
+        size = (fig.panorama.height, fig.panorama.width) if fig.panorama else None
+        fig.heatmap = _write_image(
+            img_dir / f"{stem}-displacement.png", heatmap_thumbnail(heat, size)
+        )
     geometry = run and run / "geometry_heatmap.png"
     if geometry is not None and geometry.is_file():
         fig.geometry = _save_thumb(geometry, img_dir / f"{stem}-geometry.png")
     return fig
 
 
-def _save_thumb(source: Path | None, target: Path) -> tuple[str, int, int] | None:
+def _save_thumb(source: Path | None, target: Path) -> Thumb | None:
     image = _read(source)
     if image is None:
         if source is not None:
@@ -492,9 +551,7 @@ def _save_thumb(source: Path | None, target: Path) -> tuple[str, int, int] | Non
         return None
     if target.suffix == ".jpg" and image.ndim == 3 and image.shape[2] == 4:
         image = image[:, :, :3]  # JPEG has no alpha
-    thumb = thumbnail(image)
-    _write_image(target, thumb)
-    return target.name, thumb.shape[1], thumb.shape[0]
+    return _write_image(target, thumbnail(image))
 
 
 def _href(folder: Path | None, out_dir: Path) -> str | None:
@@ -508,73 +565,15 @@ def _href(folder: Path | None, out_dir: Path) -> str | None:
 # --------------------------------------------------------------------------- page
 
 
-def figure_html(fig: Figure) -> str:
-    """One complete job's thumbnails and folder links."""
-    job = fig.job
-    caption = f"{job['scene']} / {job['method']} / seed {job.get('seed')}"
-    links = " · ".join(
-        f'<a href="{_esc(href)}">{what}</a>' if href else f"{what} folder missing"
-        for what, href in (("dataset", fig.dataset_href), ("run", fig.run_href))
+@cache
+def _templates() -> jinja2.Environment:
+    return jinja2.Environment(
+        loader=jinja2.PackageLoader("bench", "templates"),
+        autoescape=True,
+        undefined=jinja2.StrictUndefined,  # a misspelt field fails the build, not the reader
+        trim_blocks=True,
+        lstrip_blocks=True,
     )
-    cells = [_img_cell("truth atlas", "truth/atlas.png", fig.atlas)]
-    if fig.panorama or fig.heatmap or not fig.geometry:  # a method that unwraps the wall
-        cells = [
-            _img_cell("panorama", "panorama.png", fig.panorama),
-            cells[0],
-            _img_cell("displacement error", "panorama_displacement.png", fig.heatmap),
-        ]
-    if fig.geometry:
-        label = "geometry error: accuracy (top), completeness (bottom), 0 to 2τ"
-        cells.append(_img_cell(label, "geometry_heatmap.png", fig.geometry))
-    return (
-        f'<figure class="job"><figcaption>{_esc(caption)} — {links}</figcaption>'
-        f'<div class="thumbs">{"".join(cells)}</div></figure>'
-    )
-
-
-def _img_cell(label: str, source: str, thumb: tuple[str, int, int] | None) -> str:
-    if thumb is None:
-        return (
-            f'<div class="thumb missing"><span>{_esc(label)}</span><p>no {_esc(source)}</p></div>'
-        )
-    name, width, height = thumb
-    return (
-        f'<div class="thumb"><span>{_esc(label)} (s →)</span>'
-        f'<img src="img/{_esc(urllib.parse.quote(name))}" width="{width}" height="{height}" '
-        f'alt="{_esc(label)}"></div>'
-    )
-
-
-STYLE = """
-body { font: 14px/1.4 system-ui, sans-serif; margin: 1.5em; color: #222; background: #fff; }
-table { border-collapse: collapse; margin: 0.5em 0 1.5em; }
-th, td { border: 1px solid #ccc; padding: 3px 7px; vertical-align: top; }
-th { background: #eef; } .unit { font-weight: normal; color: #555; }
-td.num { text-align: right; font-variant-numeric: tabular-nums; }
-tr.failed { background: #fee; }
-pre.reason { white-space: pre-wrap; margin: 0; max-width: 70em; }
-.plot { display: inline-block; margin: 0 1em 1em 0; } .plot h3 { margin: 0; font-size: 14px; }
-svg.trend .axis { stroke: #333; } svg.trend .grid { stroke: #eee; }
-svg.trend text { font-size: 11px; fill: #333; }
-figure.job { margin: 0 0 1.5em; } figcaption { font-weight: bold; margin-bottom: 0.3em; }
-.thumbs { display: grid; grid-template-columns: 1fr 1fr; gap: 6px; }
-.thumb img { width: 100%; height: auto; image-rendering: pixelated; display: block;
-  background: repeating-conic-gradient(#ddd 0 25%, #fff 0 50%) 0 0 / 16px 16px; }
-.thumb span { font-size: 12px; color: #555; }
-.missing p { border: 1px dashed #aaa; color: #777; padding: 1em; margin: 0; }
-"""
-
-# Counts the images that loaded, for people (the footer) and for browser tests (the DOM).
-SCRIPT = """
-window.addEventListener("load", function () {
-  var imgs = Array.prototype.slice.call(document.images);
-  var ok = imgs.filter(function (i) { return i.complete && i.naturalWidth > 0; }).length;
-  document.body.dataset.imagesTotal = String(imgs.length);
-  document.body.dataset.imagesLoaded = String(ok);
-  var out = document.getElementById("images-loaded");
-  if (out) { out.textContent = ok + " of " + imgs.length + " images loaded"; }
-});
-"""
 
 
 def render_page(
@@ -582,43 +581,23 @@ def render_page(
     history_path: Path,
     jobs: Sequence[Mapping],
     metrics: Sequence[Mapping],
-    trends: Mapping[str, tuple[str | None, list[dict]]],
-    figures: Sequence[Figure],
+    trends: Sequence[Trend],
+    figures: Sequence[JobImages],
 ) -> str:
     """The whole page as one string."""
-    failed = sum(job["status"] == "failed" for job in jobs)
-    title = f"BoreBench sweep {info.name}"
-    facts = (
-        f"started {_esc(info.started)} · commit <code>{_esc(info.git_commit or 'unknown')}</code>"
-        f" · host {_esc(info.host or 'unknown')} · {len(jobs) - failed} complete, {failed} failed"
-        f" · history <code>{_esc(history_path)}</code>"
+    failed = [job for job in jobs if job["status"] == "failed"]
+    return (
+        _templates()
+        .get_template("report.html.j2")
+        .render(
+            title=f"BoreBench sweep {info.name}",
+            info=info,
+            history_path=str(history_path),
+            complete=len(jobs) - len(failed),
+            failed=failed,
+            columns=catalogue.columns(),
+            rows=table_rows(jobs, metrics),
+            trends=trends,
+            figures=figures,
+        )
     )
-    jobs_html = "\n".join(figure_html(fig) for fig in figures) or "<p>No complete job.</p>"
-    return f"""<!DOCTYPE html>
-<html lang="en">
-<head>
-<meta charset="utf-8">
-<meta name="viewport" content="width=device-width, initial-scale=1">
-<title>{_esc(title)}</title>
-<style>{STYLE}</style>
-</head>
-<body>
-<h1>{_esc(title)}</h1>
-<p class="facts">{facts}</p>
-<h2>Metrics</h2>
-{metrics_table(jobs, metrics)}
-<h2>Failed jobs</h2>
-{failed_table(jobs)}
-<h2>Trends</h2>
-<section id="trends">
-{trends_section(trends)}
-</section>
-<h2>Panoramas</h2>
-<section id="jobs">
-{jobs_html}
-</section>
-<p><small id="images-loaded"></small></p>
-<script>{SCRIPT}</script>
-</body>
-</html>
-"""

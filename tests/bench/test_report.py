@@ -1,19 +1,34 @@
-"""The static HTML sweep report: content, escaping, thumbnails, and rendering in real Chromium."""
+"""The static HTML sweep report: content, escaping, thumbnails, the matplotlib trend plots,
+metric names read through the catalogue, and rendering in real Chromium."""
 
 from __future__ import annotations
 
+import html
+import logging
 import re
 import shutil
 import subprocess
+import urllib.parse
+import xml.etree.ElementTree as ET
 from html.parser import HTMLParser
 from pathlib import Path
+from typing import NamedTuple
 
 import cv2
 import numpy as np
 import pytest
 
+from bench import catalogue
 from bench.history import History
-from bench.report import DEFAULT_TRENDS, ReportError, build_report, svg_line_plot, trend_series
+from bench.report import (
+    Point,
+    ReportError,
+    build_report,
+    trend_figure,
+    trend_series,
+    trend_svg,
+)
+from formats.errors import BoreBenchError
 
 EVIL = "<script>alert(1)</script> & \"double\" 'single' quotes"
 PANO_SHAPE = (1200, 120)  # (s rows, θ columns): thumbnails become 800 × 80
@@ -83,10 +98,9 @@ def add_sweep(hist: History, root: Path, name: str, commit: str, factor: float) 
         )
 
 
-@pytest.fixture
-def history_file(tmp_path: Path) -> Path:
+def make_history(root: Path) -> Path:
     """Two sweeps, "old" then "new", of two complete jobs and one failed job each."""
-    path = tmp_path / "sweep" / "results.sqlite"
+    path = root / "sweep" / "results.sqlite"
     path.parent.mkdir()
     with History(path) as hist:
         add_sweep(hist, path.parent, "old", "aaaa1111", 1.5)
@@ -94,23 +108,49 @@ def history_file(tmp_path: Path) -> Path:
     return path
 
 
+@pytest.fixture
+def history_file(tmp_path: Path) -> Path:
+    """A history of its own, for tests that change its files or build other reports."""
+    return make_history(tmp_path)
+
+
+class Built(NamedTuple):
+    history: Path
+    index: Path
+    page: str
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory: pytest.TempPathFactory) -> Built:
+    """The report of the last sweep, built once for the tests that only read it."""
+    root = tmp_path_factory.mktemp("built")
+    history = make_history(root)
+    index = build_report(history, root / "report")
+    return Built(history, index, index.read_text())
+
+
 # --------------------------------------------------------------------------- reading HTML
 
 
 class Tables(HTMLParser):
-    """Cell texts of the body rows of each table with an id; img, svg and element counts."""
+    """Cell texts of the body rows of each table with an id; element counts; the number of
+    point tooltips (a <title> straight inside a plot marker's <use>)."""
 
     def __init__(self) -> None:
         super().__init__()
         self.rows: dict[str, list[list[str]]] = {}
         self.tags: dict[str, int] = {}
+        self.point_titles = 0
         self.body_attrs: dict[str, str | None] = {}
         self._table: str | None = None
         self._in_body = False
         self._cell: list[str] | None = None
+        self._last: str | None = None
 
     def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
         self.tags[tag] = self.tags.get(tag, 0) + 1
+        self.point_titles += tag == "title" and self._last == "use"
+        self._last = tag
         attributes = dict(attrs)
         if tag == "body":
             self.body_attrs = attributes
@@ -146,39 +186,52 @@ def parse(text: str) -> Tables:
 # --------------------------------------------------------------------------- content
 
 
-def test_escapes_data(history_file: Path, tmp_path: Path) -> None:
-    page = build_report(history_file, tmp_path / "report").read_text()
+def test_escapes_data(built: Built) -> None:
+    page = built.page
     assert "<script>alert(1)" not in page
-    assert "&lt;script&gt;alert(1)&lt;/script&gt; &amp; &quot;double&quot; &#x27;single&#x27;" in (
-        page
-    )
+    assert "&lt;script&gt;alert(1)&lt;/script&gt; &amp; &#34;double&#34; &#39;single&#39;" in page
     # The only script is the page's own.
-    assert page.count("<script>") == 1
+    assert page.count("<script>") == 1 and parse(page).tags["script"] == 1
 
 
-def test_tables_have_one_row_per_job(history_file: Path, tmp_path: Path) -> None:
-    page = parse(build_report(history_file, tmp_path / "report").read_text())
+def test_tables_have_one_row_per_job(built: Built) -> None:
+    page = parse(built.page)
     rows = page.rows["metrics"]
     assert [r[:4] for r in rows] == [
         ["copper", "colmap", "1", "complete"],
         ["copper", "unwrap", "1", "complete"],
         ["steel", "colmap", "1", "failed"],
     ]
-    # registered, ATE (mm), pano coverage, disp median (mm), p95 (mm), mesh coverage,
-    # area (mm²), diameter error, total time (s): the "new" sweep's values, converted.
-    assert rows[0][4:] == ["0.95", "1.2", "0.9", "0.4", "1.2", "0.8", "2.5e+05", "0.01", "60"]
+    # The catalogue's columns, in its order: registered, ATE (mm), diameter error, mesh
+    # coverage, panorama area (mm²), panorama coverage, displacement median and p95 (mm),
+    # total time (s): the "new" sweep's values, converted.
+    assert [c.name for c in catalogue.columns()] == [
+        "trajectory.registered_fraction",
+        "trajectory.ate_rmse_sim3",
+        "fit.diameter_error",
+        "surface.mesh_coverage",
+        "surface.panorama_area",
+        "surface.panorama_coverage",
+        "panorama.displacement_median",
+        "panorama.displacement_p95",
+        "cost.total_s",
+    ]
+    assert rows[0][4:] == ["0.95", "1.2", "0.01", "0.8", "2.5e+05", "0.9", "0.4", "1.2", "60"]
     assert rows[2][4:] == ["—"] * 9
     [failed] = page.rows["failed"]
     assert failed[:4] == ["steel", "colmap", "1", "steel-colmap-1"]
     assert failed[4] == EVIL  # the escaped reason reads back as the original text
 
 
-def test_header_says_sweep_and_units(history_file: Path, tmp_path: Path) -> None:
-    page = build_report(history_file, tmp_path / "report").read_text()
+def test_header_says_sweep_and_units(built: Built) -> None:
+    page = built.page
     assert "<title>BoreBench sweep new</title>" in page
-    assert "bbbb2222" in page and "aaaa1111" not in page.split("<h2>")[0]
-    for unit in ("mm", "mm²", "s"):
-        assert f'<span class="unit">{unit}</span>' in page
+    header = page.split("<h2>")[0]
+    assert "bbbb2222" in header and "aaaa1111" not in header
+    assert "2 complete, 1 failed" in header and str(built.history) in header
+    heads = re.findall(r'<th title="([^"]+)">([^<]+)<br><span class="unit">([^<]*)</span>', page)
+    assert heads == [(c.name, c.label, c.display_unit) for c in catalogue.columns()]
+    assert {unit for _, _, unit in heads} == {"", "mm", "mm²", "s"}
 
 
 def test_other_sweep_by_name(history_file: Path, tmp_path: Path) -> None:
@@ -186,38 +239,148 @@ def test_other_sweep_by_name(history_file: Path, tmp_path: Path) -> None:
     assert page.rows["metrics"][0][5] == "1.8"  # ATE 1.5 × 1.2 mm
 
 
-def test_trends_have_one_plot_per_metric(history_file: Path, tmp_path: Path) -> None:
-    page = build_report(history_file, tmp_path / "report").read_text()
-    plots = re.findall(r'<svg class="trend" data-metric="([^"]+)".*?</svg>', page, re.S)
-    assert plots == list(DEFAULT_TRENDS)
-    ate = re.search(r'<svg class="trend" data-metric="trajectory.ate_rmse_sim3".*?</svg>', page)
-    svg = ate.group(0)
-    # Two series (copper / colmap, copper / unwrap), each a line through the two sweeps.
-    assert svg.count("<polyline") == 2
-    assert svg.count("<circle") == 4
-    assert "<title>old @ aaaa1111: copper / colmap = 1.8 mm</title>" in svg
-    assert "<title>new @ bbbb2222: copper / colmap = 1.2 mm</title>" in svg
+def plots(page: str) -> dict[str, ET.Element]:
+    """The page's trend plots by metric; each must be well-formed SVG on its own."""
+    found = [ET.fromstring(svg) for svg in re.findall(r"<svg\b.*?</svg>", page, re.S)]
+    assert all(svg.get("class") == "trend" for svg in found)
+    return {svg.get("data-metric"): svg for svg in found}
 
 
-def test_svg_plot_helpers() -> None:
+SVG = "{http://www.w3.org/2000/svg}"
+
+
+def series_points(svg: ET.Element, metric: str, k: int) -> list[tuple[float, str]]:
+    """(marker y in SVG coordinates, tooltip) of series k of a trend plot."""
+    [group] = [g for g in svg.iter(f"{SVG}g") if g.get("id") == f"trend-{metric}-s{k}"]
+    return [(float(u.get("y")), u.find(f"{SVG}title").text) for u in group.iter(f"{SVG}use")]
+
+
+def texts(svg: ET.Element) -> list[str]:
+    return [t.text for t in svg.iter(f"{SVG}text")]
+
+
+def test_trends_have_one_plot_per_metric(built: Built) -> None:
+    page = built.page
+    found = plots(page)
+    assert list(found) == catalogue.trends()
+    svg = found["trajectory.ate_rmse_sim3"]
+    assert svg.find(f"{SVG}title").text == "trajectory.ate_rmse_sim3"
+    # Two series (copper / colmap, copper / unwrap), each a line through the two sweeps,
+    # labelled as text in the legend; sweeps under the x axis, the unit up the y axis.
+    assert {"copper / colmap", "copper / unwrap", "old", "new", "mm"} <= set(texts(svg))
+    colmap = series_points(svg, "trajectory-ate-rmse-sim3", 0)
+    assert [tip for _, tip in colmap] == [
+        "old @ aaaa1111: copper / colmap = 1.8 mm",
+        "new @ bbbb2222: copper / colmap = 1.2 mm",
+    ]
+    assert colmap[0][0] < colmap[1][0]  # 1.8 mm is drawn above 1.2 mm
+    assert len(series_points(svg, "trajectory-ate-rmse-sim3", 1)) == 2
+    assert not any(g.get("id", "").endswith("-s2") for g in svg.iter(f"{SVG}g"))
+    # A fraction has no unit to show; its caption says what a point is.
+    assert "mm" not in texts(found["surface.panorama_coverage"])
+    assert "panorama coverage: median over seeds per scene / method, 2 series over 2 sweeps" in (
+        page
+    )
+    # Text is text (svg.fonttype none: no glyph outlines) and every plot's ids are its own.
+    assert "DejaVuSans-" not in page
+    ids = re.findall(r' id="([^"]+)"', page)
+    assert len(ids) == len(set(ids))
+
+
+def seed_rows() -> list[dict]:
+    """Three seeds of s / m in sweeps a and b, one seed of t / m in b, one NULL value."""
+    rows = []
+    for sweep, values in (("a", (0.001, 0.004, 0.002)), ("b", (0.003, 0.005, 0.0035))):
+        rows += [
+            {"sweep": sweep, "scene": "s", "method": "m", "git_commit": None, "value": v}
+            for v in values
+        ]
+    rows.append({"sweep": "b", "scene": "t", "method": "m", "git_commit": "c" * 40, "value": 0.01})
+    rows.append({"sweep": "b", "scene": "t", "method": "m", "git_commit": None, "value": None})
+    return rows
+
+
+def test_plotted_values_are_the_medians_of_seeds() -> None:
+    sweeps, series = trend_series(seed_rows(), "m")
+    assert sweeps == ["a", "b"] and list(series) == ["s / m", "t / m"]
+    assert [(p.x, p.y) for p in series["s / m"]] == [(0, 2.0), (1, 3.5)]  # mm
+    assert [(p.x, p.y) for p in series["t / m"]] == [(1, 10.0)]  # the NULL value is left out
+    # A sweep's first known commit names it, whichever series it came with.
+    assert series["s / m"][1].tip == "b @ cccccccccc: s / m = 3.5 mm, median of 3 seeds"
+    assert series["t / m"][0].tip == "b @ cccccccccc: t / m = 10 mm"
+    fig = trend_figure("x", "mm", sweeps, series)
+    [ax] = fig.axes
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    assert list(lines) == ["s / m", "t / m"]
+    assert list(lines["s / m"].get_xdata()) == [0, 1]
+    assert list(lines["s / m"].get_ydata()) == [2.0, 3.5]
+    assert list(lines["t / m"].get_ydata()) == [10.0]
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["a", "b"]
+    assert ax.get_ylabel() == "mm"
+    svg = ET.fromstring(trend_svg("x", "mm", sweeps, series))
+    points = series_points(svg, "x", 0)
+    assert [tip for _, tip in points] == [
+        "a: s / m = 2 mm, median of 3 seeds",
+        "b @ cccccccccc: s / m = 3.5 mm, median of 3 seeds",
+    ]
+    assert points[0][0] > points[1][0]  # 2 mm below 3.5 mm
+
+
+def test_plot_edge_cases() -> None:
+    # One value: matplotlib opens a range around it.
+    sweeps, series = trend_series(seed_rows()[:1], "m")
+    svg = ET.fromstring(trend_svg("x<y", "mm", sweeps, series))
+    assert svg.get("data-metric") == "x<y" and len(series_points(svg, "x-y", 0)) == 1
+    assert "no data" in texts(ET.fromstring(trend_svg("empty", "", [], {})))
+    # Hostile and long labels: escaped, shortened in the legend with the whole on hover, and
+    # "$" is a dollar, not mathtext (as mathtext, "$\\frac{1$" would not even parse).
+    label, math = f"{EVIL} / m", "<b>$\\frac{1$</b>"
+    series = {label: [Point(0, 1.0, "tip")], math: [Point(0, 2.0, "tip 2")]}
+    text = trend_svg("z", "s", [math], series)
+    assert "<script>" not in text and "<b>" not in text
+    svg = ET.fromstring(text)
+    assert texts(svg).count(math) == 2  # the sweep under the axis, the series in the legend
+    legend = [g for g in svg.iter(f"{SVG}g") if g.get("id") == "trend-z-l0"][0]
+    assert legend.find(f"{SVG}title").text == label
+    assert legend.find(f"{SVG}text").text == label[:27] + "…"
+    assert series_points(svg, "z", 0)[0][1] == "tip"
+    # A series named with a leading "_" (which matplotlib's legend would leave out) keeps
+    # its legend entry, and the entries after it stay with their series.
+    series = {"_a / m": [Point(0, 1.0, "a")], "b / m": [Point(0, 2.0, "b")]}
+    svg = ET.fromstring(trend_svg("u", "s", ["x"], series))
+    legend = {g.get("id"): g.find(f"{SVG}text") for g in svg.iter(f"{SVG}g") if g.get("id")}
+    assert [legend["trend-u-l0"].text, legend["trend-u-l1"].text] == ["_a / m", "b / m"]
+    # A point matplotlib cannot draw (not finite): every tooltip stays, on the whole line.
+    series = {"c / m": [Point(0, 1.0, "one"), Point(1, float("nan"), "two")]}
+    svg = ET.fromstring(trend_svg("v", "s", ["x", "y"], series))
+    [line] = [g for g in svg.iter(f"{SVG}g") if g.get("id") == "trend-v-s0"]
+    assert line.find(f"{SVG}title").text == "one\ntwo"
+
+
+def test_many_series_and_sweeps() -> None:
     rows = [
-        {"sweep": "a", "scene": "s", "method": "m", "git_commit": None, "value": 0.001},
-        {"sweep": "a", "scene": "s", "method": "m", "git_commit": None, "value": 0.003},
-        {"sweep": "b", "scene": "s", "method": "m", "git_commit": None, "value": None},
+        {
+            "sweep": f"nightly-{i:03d}",
+            "scene": f"scene{k}",
+            "method": "m",
+            "git_commit": None,
+            "value": 0.001 * (i + k),
+        }
+        for i in range(40)
+        for k in range(12)
     ]
     sweeps, series = trend_series(rows, "m")
-    assert sweeps == ["a", "b"]
-    [(label, points)] = series.items()
-    assert label == "s / m" and [(p.x, p.y) for p in points] == [(0, 2.0)]  # median of seeds
-    assert "median of 2 seeds" in points[0].tip
-    svg = svg_line_plot("x<y", "mm", sweeps, series)  # one value: no division by zero
-    assert svg.startswith("<svg") and svg.endswith("</svg>") and "x&lt;y" in svg
-    assert "no data" in svg_line_plot("empty", "", [], {})
+    fig = trend_figure("many", "mm", sweeps, series)
+    [ax] = fig.axes
+    assert len(ax.get_xticks()) <= 10  # at most about ten sweep names
+    styles = [line.get_linestyle() for line in ax.get_lines()]
+    assert styles[:10] == ["-"] * 10 and styles[10:] == ["--"] * 2  # colours repeat, style not
+    svg = ET.fromstring(trend_svg("many", "mm", sweeps, series))
+    assert sum(1 for u in svg.iter(f"{SVG}use") if u.find(f"{SVG}title") is not None) == 480
 
 
-def test_thumbnails_are_downscaled_and_rotated(history_file: Path, tmp_path: Path) -> None:
-    out = tmp_path / "report"
-    page = build_report(history_file, out).read_text()
+def test_thumbnails_are_downscaled_and_rotated(built: Built) -> None:
+    out, page = built.index.parent, built.page
     srcs = re.findall(r'<img src="([^"]+)"', page)
     # 2 complete jobs × (panorama, atlas, heatmap); both jobs share one atlas thumbnail.
     assert len(srcs) == 6 and len(set(srcs)) == 5
@@ -234,9 +397,8 @@ def test_thumbnails_are_downscaled_and_rotated(history_file: Path, tmp_path: Pat
     assert len(np.unique(heat[40].reshape(-1, 3), axis=0)) <= -(-PANO_SHAPE[0] // 32)
 
 
-def test_links_to_job_folders(history_file: Path, tmp_path: Path) -> None:
-    out = tmp_path / "report"
-    page = build_report(history_file, out).read_text()
+def test_links_to_job_folders(built: Built) -> None:
+    out, page = built.index.parent, built.page
     hrefs = re.findall(r'<a href="([^"]+)"', page)
     assert "../sweep/datasets/copper/" in hrefs
     assert "../sweep/runs/new/copper/unwrap/seed1/" in hrefs
@@ -244,9 +406,14 @@ def test_links_to_job_folders(history_file: Path, tmp_path: Path) -> None:
         assert (out / href).is_dir()
 
 
-def test_self_contained(history_file: Path, tmp_path: Path) -> None:
-    page = build_report(history_file, tmp_path / "report").read_text()
-    assert not re.search(r"https?://|<link|@import|@font-face|<script src", page)
+def test_self_contained(built: Built) -> None:
+    page = built.page
+    # SVG namespace names are URIs but nothing is fetched from them.
+    names = re.sub(r' xmlns(:\w+)?="http://www\.w3\.org/[^"]+"', "", page)
+    assert not re.search(r"https?://|<link|@import|@font-face|<script src", names)
+    # The plots' references (markers, clip paths) are all within the page.
+    assert re.findall(r'xlink:href="([^#][^"]*)"', page) == []
+    assert set(re.findall(r"url\((.)", page)) <= {"#"}
 
 
 def test_missing_images_do_not_break_the_build(history_file: Path, tmp_path: Path) -> None:
@@ -280,10 +447,93 @@ def test_missing_history_is_not_created(tmp_path: Path) -> None:
 
 def test_rebuild_replaces_index_atomically(history_file: Path, tmp_path: Path) -> None:
     out = tmp_path / "report"
+    first = build_report(history_file, out).read_text()
     build_report(history_file, out, sweep="old")
     index = build_report(history_file, out)
     assert "BoreBench sweep new" in index.read_text()
     assert sorted(p.name for p in out.iterdir()) == ["img", "index.html"]  # no temp file left
+    assert index.read_text() == first  # the same history gives the same page, plots included
+
+
+def test_report_error_is_a_borebench_error() -> None:
+    assert issubclass(ReportError, BoreBenchError)
+
+
+def test_unknown_trend_metric_is_refused(history_file: Path, tmp_path: Path) -> None:
+    with pytest.raises(catalogue.UnknownMetric, match="no.such"):
+        build_report(history_file, tmp_path / "report", trend_metrics=["no.such"])
+    assert not (tmp_path / "report").exists()
+
+
+def test_aliases_are_read_as_their_catalogue_name(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    """An older history wrote geometry.completeness for geometry.recall, and names the
+    catalogue no longer holds: the report reads the alias as recall and skips the rest."""
+    path = tmp_path / "results.sqlite"
+    job = {"key": "k", "scene": "s", "method": "m", "seed": 1, "status": "complete"}
+    with History(path) as hist:
+        old = [("geometry.completeness", 0.7), ("legacy.thing", 5.0)]
+        new = [("geometry.recall", 0.8), ("geometry.completeness", 0.8)]  # both: counted once
+        for name, metrics in (("old", old), ("new", new)):
+            sweep_id = hist.start_sweep(name, {}, git_commit=None)
+            rows = [{"name": n, "value": v, "unit": "1"} for n, v in metrics]
+            hist.record_job(sweep_id, job, {"metrics": rows})
+    recall = catalogue.info("geometry.recall")
+    monkeypatch.setattr(catalogue, "columns", lambda: [recall])
+    with caplog.at_level(logging.WARNING, logger="bench.report"):
+        index = build_report(path, tmp_path / "report", "old", ["geometry.completeness"])
+    page = index.read_text()
+    assert parse(page).rows["metrics"] == [["s", "m", "1", "complete", "0.7"]]
+    assert "legacy.thing" in caplog.text and "legacy.thing" not in page
+    [(metric, svg)] = plots(page).items()
+    assert metric == "geometry.recall"  # plotted under the catalogue name
+    assert [tip for _, tip in series_points(svg, "geometry-recall", 0)] == [
+        "old: s / m = 0.7",
+        "new: s / m = 0.8",  # not "median of 2 seeds": the alias row of a job is not a seed
+    ]
+
+
+def hostile_history(tmp_path: Path) -> Path:
+    """One complete job whose scene, method, sweep, commit, host and folders are hostile."""
+    path = tmp_path / "results.sqlite"
+    scene, method = EVIL, "$\\frac{1$ <b>"
+    dataset, run = tmp_path / "data <&> 'x'", tmp_path / 'run "1" #?'
+    write_images(dataset, run)
+    with History(path) as hist:
+        sweep_id = hist.start_sweep(EVIL, {}, git_commit=EVIL, host=EVIL)
+        job = {"key": EVIL, "scene": scene, "method": method, "seed": None}
+        job |= {"status": "complete", "dataset_dir": str(dataset), "run_dir": str(run)}
+        hist.record_job(sweep_id, job, scores(0.001, 0.9, 0.0004, 60.0))
+    return path
+
+
+def test_hostile_names_are_escaped(tmp_path: Path) -> None:
+    index = build_report(hostile_history(tmp_path), tmp_path / "report")
+    page = index.read_text()
+    assert "<script>alert" not in page and "<b>" not in page
+    parsed = parse(page)
+    assert parsed.tags["script"] == 1 and "b" not in parsed.tags
+    assert parsed.rows["metrics"][0][:4] == [EVIL, "$\\frac{1$ <b>", "", "complete"]
+    title = re.search(r"<title>(.*?)</title>", page).group(1)
+    assert html.unescape(title) == f"BoreBench sweep {EVIL}"
+    # In the plots (legend text, point tooltips) too, and the page is still well-formed SVG.
+    svg = plots(page)["trajectory.ate_rmse_sim3"]
+    label = f"{EVIL} / $\\frac{{1$ <b>"
+    [(_, tip)] = series_points(svg, "trajectory-ate-rmse-sim3", 0)
+    assert tip == f"{EVIL} @ {EVIL[:10]}: {label} = 1 mm"
+    [legend] = [
+        g for g in svg.iter(f"{SVG}g") if g.get("id") == "trend-trajectory-ate-rmse-sim3-l0"
+    ]
+    assert legend.find(f"{SVG}title").text == label
+    # Links and image names: quoted, and they still lead to the folders and thumbnails.
+    hrefs = re.findall(r'<a href="([^"]+)"', page)
+    srcs = re.findall(r'<img src="([^"]+)"', page)
+    assert len(hrefs) == 2 and len(srcs) == 3
+    for href in hrefs:
+        assert (index.parent / urllib.parse.unquote(html.unescape(href))).is_dir()
+    for src in srcs:
+        assert (index.parent / urllib.parse.unquote(html.unescape(src))).is_file()
 
 
 # --------------------------------------------------------------------------- real browser
@@ -311,16 +561,16 @@ def chromium(*args: str, profile: Path) -> subprocess.CompletedProcess:
     return result
 
 
-def test_renders_in_chromium(history_file: Path, tmp_path: Path) -> None:
-    index = build_report(history_file, tmp_path / "report")
-    url = index.resolve().as_uri()
+def test_renders_in_chromium(built: Built, tmp_path: Path) -> None:
+    url = built.index.resolve().as_uri()
     dom = chromium(
         "--virtual-time-budget=5000", "--dump-dom", url, profile=tmp_path / "profile1"
     ).stdout
     page = parse(dom)
     assert len(page.rows["metrics"]) == 3 and len(page.rows["failed"]) == 1
-    assert page.tags.get("svg") == len(DEFAULT_TRENDS)
-    assert page.tags.get("polyline") == 2 * len(DEFAULT_TRENDS)
+    # One plot per trend metric, a tooltip per point: 2 series through 2 sweeps in each.
+    assert page.tags.get("svg") == len(catalogue.trends())
+    assert page.point_titles == 4 * len(catalogue.trends())
     assert page.tags.get("img") == 6
     # Set by the page's script on window load: every image decoded.
     assert page.body_attrs.get("data-images-total") == "6"
