@@ -4,10 +4,8 @@ A recipe takes a :class:`~sim.noise.Patch` (texels and their physical coordinate
 wall's richness in [0, 1] (how much distinctive detail it shows), an optional base colour
 and a seed, and returns a :class:`Surface`. Adding a material is one recipe and one entry
 in :data:`MATERIALS`; the scene spec's `wall.material` accepts exactly the registry's names.
-Recipes are given whole atlas rows (`sim.wall` builds the wall in row chunks). Lattices
-drawn by a recipe (brick courses, formwork boards, scratch cells) have a whole number of
-cells around the wall, so the wall stays seamless. A recipe passes its seed down to its
-helpers and noise fields through `sim.seeding.stream_seed(seed, name, …)`.
+Lattices drawn by a recipe (brick courses, formwork boards) have a whole number of cells
+around the wall, so the wall stays seamless.
 """
 
 from __future__ import annotations
@@ -20,7 +18,7 @@ import numpy as np
 
 from .colour import as_colour, lerp, mix, rgb8, smoothstep
 from .noise import Patch, hash_uniform, noise_threshold
-from .seeding import stream, stream_seed
+from .seeding import sub_seed
 
 Array = np.ndarray
 
@@ -77,15 +75,15 @@ def _film(p: Patch, surf: Surface, rich: float, colour: Array, seed: int) -> Non
     alpha = lerp(0.6, 0.0, smoothstep(0.0, 0.8, np.float32(rich)))
     if alpha <= 0.0:
         return
-    film = as_colour(colour) * (1.0 + 0.04 * p.fbm(stream_seed(seed, "film"), 0.2, finest=0.01))
+    film = as_colour(colour) * (1.0 + 0.04 * p.fbm(sub_seed(seed, "film"), 0.2, finest=0.01))
     surf.albedo = mix(surf.albedo, film, np.full(p.shape, alpha, np.float32))
 
 
 def _stains(p: Patch, surf: Surface, rich: float, seed: int) -> None:
     """Grime clouds and drip streaks running down the wall (around it, from the top)."""
-    grime = p.fbm(stream_seed(seed, "grime"), 0.3, finest=0.006)
+    grime = p.fbm(sub_seed(seed, "grime"), 0.3, finest=0.006)
     surf.shade(1.0 - lerp(0.03, 0.22, rich) * smoothstep(-0.8, 1.5, grime))
-    drip = p.fbm(stream_seed(seed, "drip"), 0.015, finest=0.002, stretch=1 / 6)
+    drip = p.fbm(sub_seed(seed, "drip"), 0.015, finest=0.002, stretch=1 / 6)
     alpha = smoothstep(0.8, 2.4, drip) * 0.3 * feature_weight(rich)
     surf.coat(alpha, rgb8(62, 52, 40), 0.85, 0.0)
 
@@ -119,7 +117,7 @@ def _scratches(
         math.floor((p.s[-1] + reach) / _SCRATCH_CELL_S) + 1,
     )
     kk, mm = np.meshgrid(k, np.arange(n_a), indexing="ij")
-    u = [hash_uniform(stream_seed(seed, "scr", i), kk, mm).ravel() for i in range(7)]
+    u = [hash_uniform(sub_seed(seed, "scr", i), kk, mm).ravel() for i in range(7)]
     for c in np.flatnonzero(u[0] < density):
         helix = u[3][c] > 0.75
         angle = (
@@ -212,14 +210,14 @@ def _bond(p: Patch, seed: int) -> _Bond:
     course = _BRICK_HEIGHT + _MORTAR
     pitch = _BRICK_LENGTH + _MORTAR
     # Hand-laid courses and joints wander by a few millimetres.
-    s = p.s[:, None] + 0.002 * p.fbm(stream_seed(seed, "ws"), 0.4, finest=0.025)
+    s = p.s[:, None] + 0.002 * p.fbm(sub_seed(seed, "ws"), 0.4, finest=0.025)
     k = np.floor(s / course).astype(np.int64)
     d_bed = course / 2 - np.abs(s - (k + 0.5) * course) - _MORTAR / 2
     g = p.grid
     perim = np.interp((k + 0.5) * course, g.row_s(), np.asarray(g.row_perimeter, np.float64))
     n = np.maximum(1.0, np.rint(perim / pitch))
-    offset = 0.5 * (k & 1) + 0.06 * (hash_uniform(stream_seed(seed, "bond"), k) - 0.5)
-    wander = 0.003 * p.fbm(stream_seed(seed, "wa"), 0.4, finest=0.025) / p.perim[:, None]
+    offset = 0.5 * (k & 1) + 0.06 * (hash_uniform(sub_seed(seed, "bond"), k) - 0.5)
+    wander = 0.003 * p.fbm(sub_seed(seed, "wa"), 0.4, finest=0.025) / p.perim[:, None]
     u = (p.frac[None, :] + wander) * n - offset
     m = np.floor(u)
     d_head = (0.5 - np.abs(u - m - 0.5)) * perim / n - _MORTAR / 2
@@ -232,7 +230,7 @@ def _bond(p: Patch, seed: int) -> _Bond:
     )
 
 
-def _brick_hash(bond: _Bond, seed: int) -> Array:
+def brick_hash(bond: _Bond, seed: int) -> Array:
     """A uniform [0, 1) value per brick, looked up per texel (hashing each texel is slow)."""
     k0 = int(bond.course.min())
     k = np.arange(k0, int(bond.course.max()) + 1)[:, None]
@@ -242,7 +240,7 @@ def _brick_hash(bond: _Bond, seed: int) -> Array:
 
 def _brick_faces(bond: _Bond, rich: float, colour: Array | None, seed: int) -> Array:
     """Per-brick colours (3, h, w): a fired-clay palette, darker flashed ends."""
-    h1, h2, h3 = (_brick_hash(bond, stream_seed(seed, name)) for name in ("c1", "c2", "c3"))
+    h1, h2, h3 = (brick_hash(bond, sub_seed(seed, name)) for name in ("c1", "c2", "c3"))
     cum = np.cumsum(_BRICK_WEIGHTS) / _BRICK_WEIGHTS.sum()
     pick = np.minimum(np.searchsorted(cum, h1), len(cum) - 1)
     palette = _BRICK_PALETTE
@@ -263,8 +261,8 @@ def _brick(p: Patch, rich: float, colour: Array | None, seed: int) -> Surface:
     """Stretcher-bond brickwork: fired-clay faces, recessed mortar, chips, salts, grime."""
     bond = _bond(p, seed)
     t = p.texel
-    relief = p.fbm(stream_seed(seed, "relief"), 0.02)
-    detail = p.fbm(stream_seed(seed, "detail"), 0.012, finest=0.001)
+    relief = p.fbm(sub_seed(seed, "relief"), 0.02)
+    detail = p.fbm(sub_seed(seed, "detail"), 0.012, finest=0.001)
     d_edge = np.minimum(bond.d_bed, bond.d_head) + 0.0006 * relief
     # Chipped edges and corners: the brick is broken off where noise is high near an edge.
     corner = smoothstep(0.015, 0.0, np.maximum(bond.d_bed, bond.d_head))
@@ -275,7 +273,7 @@ def _brick(p: Patch, rich: float, colour: Array | None, seed: int) -> Surface:
     chipped = in_brick * smoothstep(t / 2, -t / 2, d_edge - reach)
 
     face = _brick_faces(bond, rich, colour, seed)
-    cloud = p.fbm(stream_seed(seed, "cloud"), 0.08, finest=0.004)
+    cloud = p.fbm(sub_seed(seed, "cloud"), 0.08, finest=0.004)
     face *= 1.0 + lerp(0.02, 0.1, rich) * cloud + lerp(0.01, 0.08, rich) * detail
     face *= 1.0 + lerp(0.01, 0.05, rich) * relief  # the clay's grain, down to the texel
     # Grime on poor walls makes the mortar nearly the colour of the bricks.
@@ -292,23 +290,23 @@ def _brick(p: Patch, rich: float, colour: Array | None, seed: int) -> Surface:
     )
     # Iron specks and sand grains in the clay.
     for i, (lam, cov) in enumerate([(0.004, 0.008), (0.002, 0.03), (0.001, 0.035)]):
-        specks = p.spots(stream_seed(seed, "speck", i), lam, cov * feat)
+        specks = p.spots(sub_seed(seed, "speck", i), lam, cov * feat)
         surf.coat(specks * in_brick * 0.85, rgb8(45, 30, 26), 0.9, 0.0)
-    sand = p.spots(stream_seed(seed, "sand"), 0.0015, 0.03 * feat)
+    sand = p.spots(sub_seed(seed, "sand"), 0.0015, 0.03 * feat)
     surf.coat(sand * 0.45, rgb8(212, 196, 166), 0.95, 0.0)
     # Efflorescence: salts seep from the joints and bloom onto the bricks.
-    seep = p.fbm(stream_seed(seed, "eff"), 0.015, finest=0.002, stretch=1 / 2)
+    seep = p.fbm(sub_seed(seed, "eff"), 0.015, finest=0.002, stretch=1 / 2)
     bloom = smoothstep(1.2, 3.4, seep + 1.5 * smoothstep(0.015, 0.0, d_edge) + 0.6 * cloud)
     bloom *= 0.45 * feat * (0.75 + 0.25 * detail)
     surf.coat(bloom, rgb8(226, 222, 210), 0.95, 0.0)
     # Pores and pits in the brick faces.
-    pits = p.spots(stream_seed(seed, "pits"), 0.003, 0.015 * feat) * in_brick
+    pits = p.spots(sub_seed(seed, "pits"), 0.003, 0.015 * feat) * in_brick
     surf.shade(1.0 - 0.55 * pits)
     _stains(p, surf, rich, seed)
     _film(p, surf, rich, _base(rgb8(104, 72, 56), colour), seed)
 
     recess = lerp(0.0008, 0.004, rich)
-    tilt = 0.0004 * (_brick_hash(bond, stream_seed(seed, "tilt")) - 0.5)
+    tilt = 0.0004 * (brick_hash(bond, sub_seed(seed, "tilt")) - 0.5)
     surf.height = (
         0.00015 * relief
         + (in_brick - 1.0) * recess
@@ -328,29 +326,27 @@ def _pvc(p: Patch, rich: float, colour: Array | None, seed: int) -> Surface:
     base = _base(rgb8(204, 204, 198), colour)
     surf = Surface.plain(p.shape, base, 0.3, 0.0)
     # Extrusion die lines: constant along s.
-    die = p.fbm(stream_seed(seed, "die"), 0.004, finest=0.0002, stretch=2000.0)
-    tone = p.fbm(stream_seed(seed, "tone"), 0.4, finest=0.01)
+    die = p.fbm(sub_seed(seed, "die"), 0.004, finest=0.0002, stretch=2000.0)
+    tone = p.fbm(sub_seed(seed, "tone"), 0.4, finest=0.01)
     surf.shade(1.0 + lerp(0.006, 0.02, rich) * die + 0.02 * tone)
     surf.height = (0.0000015 * die).astype(np.float32)
     surf.roughness += 0.03 * die + 0.06 * tone
     # Dirt blotches with mottled insides; richer walls are dirtier.
     feat = feature_weight(rich)
-    dirt = p.fbm(stream_seed(seed, "dirt"), 0.08, finest=0.0005)
+    dirt = p.fbm(sub_seed(seed, "dirt"), 0.08, finest=0.0005)
     level = lerp(1.6, 0.7, rich)
     alpha = smoothstep(level, level + 0.6, dirt) * (0.6 + 0.4 * smoothstep(level, level + 2, dirt))
     surf.coat(alpha * 0.8 * feat, rgb8(118, 102, 82), 0.7, 0.0)
     # Grit and dried splashes, thickest in and around the blotches.
-    grit = p.spots(stream_seed(seed, "grit"), 0.0012, 0.06 * feat, clump=0.7)
+    grit = p.spots(sub_seed(seed, "grit"), 0.0012, 0.06 * feat, clump=0.7)
     surf.coat(grit * np.clip(alpha * 2 + 0.4, 0, 1), rgb8(70, 60, 48), 0.8, 0.0)
     # Dried drops: a faint film with a darker rim where the dirt gathered as they dried.
-    splash = p.spots(stream_seed(seed, "splash"), 0.006, 0.03 * feat, clump=1.0)
+    splash = p.spots(sub_seed(seed, "splash"), 0.006, 0.03 * feat, clump=1.0)
     surf.coat(splash * 0.3, rgb8(150, 130, 100), 0.6, 0.0)
     surf.coat(4.0 * splash * (1.0 - splash) * 0.5, rgb8(96, 82, 62), 0.6, 0.0)
     # Tide mark: water leaves a dirtier band along the bottom.
     bottom = np.cos(2 * math.pi * (p.frac - 0.5))[None, :]
-    tide = smoothstep(
-        0.8, 0.95, bottom + 0.04 * p.fbm(stream_seed(seed, "tide"), 0.05, finest=0.005)
-    )
+    tide = smoothstep(0.8, 0.95, bottom + 0.04 * p.fbm(sub_seed(seed, "tide"), 0.05, finest=0.005))
     surf.coat(tide * 0.3 * feat, rgb8(140, 120, 90), 0.5, 0.0)
     light = np.clip(base * 1.15 + 0.06, 0, 1)
     _scratches(p, surf, 0.8 * feat, seed, light, 0.00001, 0.0, 0.45)
@@ -379,9 +375,9 @@ def _aggregate(
     """Pebbles at two sizes, domed, with a shadowed gap around each, where exposed."""
     for i, (size, radius, warp) in enumerate(((0.016, 0.34, 0.07), (0.006, 0.3, 0.04))):
         # Warping the distance makes pebbles irregular rather than discs.
-        f1 = p.cells(stream_seed(seed, "agg", i), size) + warp * relief
+        f1 = p.cells(sub_seed(seed, "agg", i), size) + warp * relief
         # One colour per pebble (the cell's value), with a little grain.
-        tone = p.cells(stream_seed(seed, "agg", i), size, kind="CellValue") - 1.0 + 0.1 * relief
+        tone = p.cells(sub_seed(seed, "agg", i), size, kind="CellValue") - 1.0 + 0.1 * relief
         edge = 0.7 * p.texel / size + 0.02
         pebble = smoothstep(radius + edge, radius - edge, f1)
         rim = np.clip(smoothstep(radius + 0.1, radius, f1) - pebble, 0, 1)
@@ -400,35 +396,35 @@ def _cement(p: Patch, rich: float, colour: Array | None, seed: int) -> Surface:
     tint = as_colour(base / _CEMENT)
     feat = feature_weight(rich)
     surf = Surface.plain(p.shape, base, 0.9, 0.0)
-    relief = p.fbm(stream_seed(seed, "relief"), 0.006)
-    mottle = p.fbm(stream_seed(seed, "mottle"), 0.25, finest=0.002)
+    relief = p.fbm(sub_seed(seed, "relief"), 0.006)
+    mottle = p.fbm(sub_seed(seed, "mottle"), 0.25, finest=0.002)
     surf.shade(1.0 + lerp(0.03, 0.12, rich) * mottle + lerp(0.01, 0.07, rich) * relief)
     # Eroded patches expose the aggregate; smooth poor walls show almost none.
-    exposure = feat * smoothstep(-0.6, 1.0, p.fbm(stream_seed(seed, "exp"), 0.3, finest=0.01))
+    exposure = feat * smoothstep(-0.6, 1.0, p.fbm(sub_seed(seed, "exp"), 0.3, finest=0.01))
     _aggregate(p, surf, exposure, tint, relief, seed)
     # Sand grains, light and dark, from one field.
-    grains = p.noise(stream_seed(seed, "sand"), 0.0012)
+    grains = p.noise(sub_seed(seed, "sand"), 0.0012)
     light = smoothstep(noise_threshold(lerp(0.02, 0.08, rich)), 1.0, grains) ** 0.3
     dark = smoothstep(noise_threshold(lerp(0.01, 0.06, rich)), 1.0, -grains) ** 0.3
     surf.coat(light * lerp(0.1, 0.5, rich), as_colour(rgb8(204, 200, 190)) * tint, 0.9, 0.0)
     surf.coat(dark * lerp(0.1, 0.5, rich), as_colour(rgb8(78, 76, 72)) * tint, 0.9, 0.0)
     # Pores (bug holes): dark dips.
     for i, (lam, cov) in enumerate([(0.006, 0.006), (0.0018, 0.02)]):
-        pore = p.spots(stream_seed(seed, "pore", i), lam, cov * lerp(0.1, 1.0, feat))
+        pore = p.spots(sub_seed(seed, "pore", i), lam, cov * lerp(0.1, 1.0, feat))
         surf.shade(1.0 - lerp(0.25, 0.7, rich) * pore)
         surf.height -= (lam * 0.12 * pore).astype(np.float32)
     # Formwork: board seams along s (a whole number of boards around), banding along s.
     boards = np.maximum(1, np.rint(p.perim / 0.15))[:, None]
-    x = p.frac[None, :] * boards + stream(seed, "boards").random()
+    x = p.frac[None, :] * boards + float(hash_uniform(sub_seed(seed, "boards"), np.zeros(1))[0])
     seam = (0.5 - np.abs(x - np.floor(x) - 0.5)) * p.perim[:, None] / boards
     seam_line = smoothstep(0.0012 + p.texel / 2, 0.0, seam + 0.0005 * relief)
     surf.shade(1.0 - 0.25 * feat * seam_line)
-    band = p.fbm(stream_seed(seed, "band"), 0.04, finest=0.003, stretch=1e-6)
-    trowel = p.fbm(stream_seed(seed, "trowel"), 0.03, finest=0.003, twist=0.7, stretch=5.0)
+    band = p.fbm(sub_seed(seed, "band"), 0.04, finest=0.003, stretch=1e-6)
+    trowel = p.fbm(sub_seed(seed, "trowel"), 0.03, finest=0.003, twist=0.7, stretch=5.0)
     surf.shade(1.0 + lerp(0.01, 0.04, rich) * band + 0.04 * feat * trowel)
     surf.height += (0.00015 * relief + 0.0001 * trowel + 0.0002 * seam_line).astype(np.float32)
     _stains(p, surf, rich, seed)
-    rust = p.fbm(stream_seed(seed, "rustdrip"), 0.02, finest=0.002, stretch=1 / 6)
+    rust = p.fbm(sub_seed(seed, "rustdrip"), 0.02, finest=0.002, stretch=1 / 6)
     surf.coat(smoothstep(1.8, 2.8, rust) * 0.45 * feat, rgb8(140, 98, 66), 0.9, 0.0)
     surf.roughness += 0.04 * relief
     return surf
@@ -445,37 +441,37 @@ def _copper(p: Patch, rich: float, colour: Array | None, seed: int) -> Surface:
     # back toward the lens (a mirror-like tube shows only thin glints).
     surf = Surface.plain(p.shape, base, 0.38, 1.0)
     # Drawing marks: fine streaks along s from the die.
-    draw = p.fbm(stream_seed(seed, "draw"), 0.0015, finest=0.0001, stretch=80.0)
+    draw = p.fbm(sub_seed(seed, "draw"), 0.0015, finest=0.0001, stretch=80.0)
     surf.shade(1.0 + lerp(0.005, 0.03, rich) * draw)
     # Kept faint: on a metal seen at grazing angles, roughness streaks read as spokes.
     surf.roughness += 0.01 * draw
     surf.height = (0.000001 * draw).astype(np.float32)
     # Tarnish: the metal darkens toward rose-brown in broad clouds.
-    tarnish = smoothstep(-1.2, 1.5, p.fbm(stream_seed(seed, "tarnish"), 0.15, finest=0.002))
+    tarnish = smoothstep(-1.2, 1.5, p.fbm(sub_seed(seed, "tarnish"), 0.15, finest=0.002))
     dull = base * np.array([0.55, 0.42, 0.38], np.float32)
     # Fine mottling of the film (mm scale) gives a videoscope something to match on. The
     # film never vanishes entirely, so the mottle is not clipped away where the broad
-    # tarnish is light: bare copper there would be texture-poor.
-    mottle = p.fbm(stream_seed(seed, "mottle"), 0.004, finest=0.0002)
+    # tarnish is light (that left texture-poor stretches of bare copper).
+    mottle = p.fbm(sub_seed(seed, "mottle"), 0.004, finest=0.0002)
     amp = lerp(0.04, 0.25, rich)
     film = np.clip(amp + tarnish * lerp(0.25, 0.5, rich) + amp * mottle, 0.0, 1.0)
     surf.albedo = mix(surf.albedo, dull, film)
     # Oxide specks: dark dots a few tenths of a mm across, in clusters.
-    specks = p.spots(stream_seed(seed, "specks"), 0.0012, 0.05 * feat, clump=0.6)
+    specks = p.spots(sub_seed(seed, "specks"), 0.0012, 0.05 * feat, clump=0.6)
     surf.albedo = mix(surf.albedo, base * np.array([0.3, 0.22, 0.2], np.float32), 0.8 * specks)
     # The tarnish film is a thin oxide: partly diffuse, rougher than bare metal.
     surf.metallic = (surf.metallic * (1.0 - 0.6 * film)).astype(np.float32)
     surf.roughness += 0.08 * film
     # Cuprous oxide: dull brown, non-metal, rougher, with a grainy inside.
-    ox = p.fbm(stream_seed(seed, "oxide"), 0.06, finest=0.0003)
+    ox = p.fbm(sub_seed(seed, "oxide"), 0.06, finest=0.0003)
     level = lerp(1.9, 0.7, rich)
     alpha = smoothstep(level, level + 0.6, ox)
-    grain = p.fbm(stream_seed(seed, "ox_grain"), 0.01)
+    grain = p.fbm(sub_seed(seed, "ox_grain"), 0.01)
     tone = mix(as_colour(rgb8(112, 58, 38)), rgb8(62, 38, 30), smoothstep(-0.8, 1.0, grain))
     surf.coat(alpha * lerp(0.4, 0.95, rich), tone, 0.75, 0.0)
     surf.height += (0.00002 * alpha * grain).astype(np.float32)
     # Green patina (verdigris): crusty irregular patches inside the oxide.
-    verd = p.fbm(stream_seed(seed, "patina"), 0.008, finest=0.0003) + 2.0 * alpha - 3.3 + 0.6 * feat
+    verd = p.fbm(sub_seed(seed, "patina"), 0.008, finest=0.0003) + 2.0 * alpha - 3.3 + 0.6 * feat
     green = smoothstep(0.0, 0.5, verd) * feat
     green_col = mix(as_colour(rgb8(88, 140, 112)), rgb8(150, 180, 160), smoothstep(0.3, 1.5, grain))
     surf.coat(green * 0.9, green_col, 0.9, 0.0)
@@ -492,19 +488,19 @@ def _stainless(p: Patch, rich: float, colour: Array | None, seed: int) -> Surfac
     # Turning marks: feed lines at constant s with varying depth, plus chatter bands.
     feed = 0.00025
     lines = p.fade(1e9, feed) * np.cos(2 * math.pi * p.s[:, None] / feed).astype(np.float32)
-    depth = 1.0 + 0.5 * p.fbm(stream_seed(seed, "feed"), 0.004, finest=0.001, stretch=1e-6)
-    chatter = p.fbm(stream_seed(seed, "chatter"), 0.01, finest=0.0003, stretch=1e-6)
+    depth = 1.0 + 0.5 * p.fbm(sub_seed(seed, "feed"), 0.004, finest=0.001, stretch=1e-6)
+    chatter = p.fbm(sub_seed(seed, "chatter"), 0.01, finest=0.0003, stretch=1e-6)
     marks = lines * depth + 0.7 * chatter
     surf.shade(1.0 + lerp(0.002, 0.03, rich) * marks)
     surf.roughness += lerp(0.005, 0.06, rich) * marks
     surf.height = (lerp(0.0000003, 0.000002, rich) * marks).astype(np.float32)
     # Smudges: oily patches raise roughness and dull the metal.
     level = lerp(2.0, 0.6, rich)
-    smudge = smoothstep(level, level + 0.8, p.fbm(stream_seed(seed, "smudge"), 0.05, finest=0.0005))
+    smudge = smoothstep(level, level + 0.8, p.fbm(sub_seed(seed, "smudge"), 0.05, finest=0.0005))
     surf.roughness += lerp(0.05, 0.3, rich) * smudge
     surf.shade(1.0 - lerp(0.02, 0.25, rich) * smudge)
     # Tea staining: sparse clusters of small brown freckles.
-    stain = p.spots(stream_seed(seed, "tea"), 0.003, 0.015 * feat, clump=1.0)
+    stain = p.spots(sub_seed(seed, "tea"), 0.003, 0.015 * feat, clump=1.0)
     surf.coat(stain * 0.7, rgb8(128, 96, 64), 0.7, 0.0)
     _scratches(p, surf, 0.4 * feat, seed, np.clip(base * 1.1, 0, 1), 0.000003, 1.0, 0.15)
     return surf
@@ -516,24 +512,24 @@ def _corroded_steel(p: Patch, rich: float, colour: Array | None, seed: int) -> S
     feat = feature_weight(rich)
     surf = Surface.plain(p.shape, steel, 0.4, 0.9)
     # Rust tones in a patchwork; poor walls have one even layer.
-    t1 = p.fbm(stream_seed(seed, "rust1"), 0.08, finest=0.001)
-    t2 = p.fbm(stream_seed(seed, "rust2"), 0.03, gain=0.6)
+    t1 = p.fbm(sub_seed(seed, "rust1"), 0.08, finest=0.001)
+    t2 = p.fbm(sub_seed(seed, "rust2"), 0.03, gain=0.6)
     var = lerp(0.06, 1.0, rich)
     rust = mix(as_colour(rgb8(138, 68, 34)), rgb8(84, 42, 24), smoothstep(-1.5, 1.5, t1) * var)
     rust = mix(rust, rgb8(172, 110, 50), smoothstep(0.3, 1.8, t2) * var)
-    bare = smoothstep(2.0, 2.4, p.fbm(stream_seed(seed, "cover"), 0.05, finest=0.001)) * feat
+    bare = smoothstep(2.0, 2.4, p.fbm(sub_seed(seed, "cover"), 0.05, finest=0.001)) * feat
     surf.coat(1.0 - bare, rust, 0.9, 0.0)
     surf.roughness += 0.05 * t2
     # Scale flakes: Voronoi plates; cracks between some of them, some lifted mill scale.
-    edge = p.cells(stream_seed(seed, "flake"), 0.008, kind="Distance2Sub") + 0.08 * t2
+    edge = p.cells(sub_seed(seed, "flake"), 0.008, kind="Distance2Sub") + 0.08 * t2
     width = 0.7 * p.texel / 0.008 + 0.03
     crack = smoothstep(width, 0.0, edge) * smoothstep(-0.5, 0.8, t1 + 0.5 * t2)
-    flake = p.fbm(stream_seed(seed, "flake_v"), 0.006, finest=0.002)
+    flake = p.fbm(sub_seed(seed, "flake_v"), 0.006, finest=0.002)
     # Flake edges are torn: the fine rust grain breaks them up.
     lifted = smoothstep(0.7, 1.1, flake + 0.35 * t2) * (1.0 - bare) * feat
     surf.coat(crack * 0.85 * feat * (1.0 - bare), rgb8(38, 24, 18), 0.95, 0.0)
     surf.coat(lifted * 0.5, rgb8(60, 40, 30), 0.7, 0.0)
-    pit = p.spots(stream_seed(seed, "pit"), 0.003, 0.02 * feat, clump=0.8)
+    pit = p.spots(sub_seed(seed, "pit"), 0.003, 0.02 * feat, clump=0.8)
     surf.shade((1.0 - 0.7 * pit) * (1.0 + lerp(0.02, 0.12, rich) * t2))
     surf.height = (0.00012 * t2 + 0.0002 * lifted - 0.0003 * pit - 0.0001 * crack).astype(
         np.float32

@@ -11,10 +11,6 @@ Coarse octaves are sampled on a coarser lattice of the same (s, fraction) grid a
 interpolated (Catmull-Rom), so a many-octave field costs about two full-resolution noise
 evaluations instead of one per octave. Lattices are aligned to s = 0 and to an integer
 count around the wall, so a wall built in row chunks has no seams between them.
-
-A field's seed names it: the seeds of its octaves and its offset in noise space are
-derived from it through `sim.seeding`. `hash_uniform` is no seed derivation but a hash of
-integer lattice keys (a brick, a scratch cell), so every row chunk draws the same values.
 """
 
 from __future__ import annotations
@@ -28,7 +24,7 @@ import pyfastnoiselite.pyfastnoiselite as fnl
 
 from .atlas import AtlasGrid
 from .colour import smoothstep
-from .seeding import stream, stream_seed
+from .seeding import generator, sub_seed
 
 # Octaves are placed on a lattice with at least this many samples per wavelength; Voronoi
 # distances have kinks, so they get more.
@@ -79,7 +75,7 @@ def _noise(seed: int, wavelength: float, cellular: str = "") -> fnl.FastNoiseLit
 @cache
 def _noise_quantiles() -> Array:
     """Quantiles (0..1 in 1000 steps) of one octave of noise, to threshold it by coverage."""
-    rng = np.random.default_rng(12345)  # a fixed sample of the distribution, not a scene's draw
+    rng = np.random.default_rng(12345)
     pts = (rng.random((3, 200_000)) * 1000.0).astype(np.float32)
     return np.quantile(_noise(1, 1.0).gen_from_coords(pts), np.linspace(0, 1, 1001)).astype(
         np.float32
@@ -338,7 +334,7 @@ class Patch:
             fade = self.fade(lam_a, lam_s)
             if fade <= 0.0:
                 break
-            octaves.append(_Octave(_noise(stream_seed(seed, k), lam_a), amp * fade, lam_a))
+            octaves.append(_Octave(_noise(sub_seed(seed, k), lam_a), amp * fade, lam_a))
             lam, amp = lam / 2.0, amp * gain
         return self._render(octaves, field, _SAMPLES_PER_WAVELENGTH)
 
@@ -347,7 +343,7 @@ class Patch:
         fade = self.fade(wavelength, wavelength)
         if fade <= 0.0:
             return np.zeros(self.shape, dtype=np.float32)
-        octave = _Octave(_noise(stream_seed(seed, 0), wavelength), fade, wavelength)
+        octave = _Octave(_noise(sub_seed(seed, 0), wavelength), fade, wavelength)
         return self._render([octave], _Field.make(seed, 1.0, 0.0), _SAMPLES_PER_WAVELENGTH)
 
     def spots(self, seed: int, wavelength: float, coverage: float, clump: float = 0.0) -> Array:
@@ -364,7 +360,7 @@ class Patch:
         if clump > 0.0:
             # Lognormal local coverage with mean ``coverage``: clusters, same total.
             a = 1.5 * clump
-            cluster = self.fbm(stream_seed(seed, "clump"), 10 * wavelength, finest=3 * wavelength)
+            cluster = self.fbm(sub_seed(seed, "clump"), 10 * wavelength, finest=3 * wavelength)
             local = coverage * np.exp(a * cluster - a * a / 2)
             threshold = noise_threshold(local)
         else:
@@ -382,7 +378,7 @@ class Patch:
         cell borders) or "CellValue" (each cell's value in [-1, 1], + 1). Sampled on a lattice
         and interpolated: exact for the distances, blurred only near borders for values.
         """
-        n = _noise(stream_seed(seed, "cells"), size, cellular=kind)
+        n = _noise(sub_seed(seed, "cells"), size, cellular=kind)
         vals = self._render([_Octave(n, 1.0, size)], _Field.make(seed, 1.0, 0.0), _CELL_SAMPLES)
         return vals + np.float32(1.0)  # FastNoise Lite returns distance - 1
 
@@ -405,7 +401,7 @@ class _Field:
     @classmethod
     def make(cls, seed: int, stretch: float, twist: float) -> _Field:
         lam_a, lam_s = _axes(1.0, stretch)
-        offset = stream(seed, "offset").random(3) * 0.5 + 0.1
+        offset = generator(seed).random(3) * 0.5 + 0.1
         return cls(offset, lam_s / lam_a, twist)
 
 

@@ -17,7 +17,7 @@ import numpy as np
 from .atlas import AtlasGrid, fraction_of_theta
 from .colour import rgb8, smoothstep
 from .noise import Patch
-from .seeding import stream, stream_seed
+from .seeding import generator, sub_seed
 from .spec import (
     Bend,
     Corrosion,
@@ -190,7 +190,7 @@ def _dent(maps: WallMaps, grid: AtlasGrid, spec: Spec, d: Dent, seed: int) -> No
     e = _Edit(maps, p)
     e.displacement += (d.depth * bump).astype(np.float32)
     # A faint scuff where whatever dented the wall rubbed it.
-    scuff = smoothstep(0.6, 1.4, p.fbm(stream_seed(seed, "scuff"), radius * 0.6) + 1.2 * bump)
+    scuff = smoothstep(0.6, 1.4, p.fbm(sub_seed(seed, "scuff"), radius * 0.6) + 1.2 * bump)
     scuff *= smoothstep(0.9 * radius, 0.5 * radius, r)
     e.albedo *= (1.0 - 0.08 * scuff)[..., None]
     e.roughness += (0.1 * scuff).astype(np.float32)
@@ -205,10 +205,10 @@ def _corrosion(maps: WallMaps, grid: AtlasGrid, spec: Spec, d: Corrosion, seed: 
         return
     u, v = _local(p, d.s, f0, 0.0)
     # Ragged toward the edge, solid in the middle.
-    ragged = np.clip(p.fbm(stream_seed(seed, "edge"), radius * 0.8), -1.0, 1.0)
+    ragged = np.clip(p.fbm(sub_seed(seed, "edge"), radius * 0.8), -1.0, 1.0)
     rho = np.hypot(u, v) / radius * (1.0 + 0.3 * ragged)
     alpha = smoothstep(1.05, 0.7, rho)
-    tone = p.fbm(stream_seed(seed, "tone"), radius * 0.4, finest=0.0003)
+    tone = p.fbm(sub_seed(seed, "tone"), radius * 0.4, finest=0.0003)
     rust = _blend(
         np.broadcast_to(rgb8(150, 74, 34), alpha.shape + (3,)),
         rgb8(78, 40, 24),
@@ -217,7 +217,7 @@ def _corrosion(maps: WallMaps, grid: AtlasGrid, spec: Spec, d: Corrosion, seed: 
     e = _Edit(maps, p)
     e.coat(alpha, rust, 0.9, 0.0)
     # Material loss: noisy, scaled so its mean inside the patch is the stated depth.
-    loss = alpha * np.maximum(1.0 + 0.6 * p.fbm(stream_seed(seed, "loss"), radius * 0.3), 0.0)
+    loss = alpha * np.maximum(1.0 + 0.6 * p.fbm(sub_seed(seed, "loss"), radius * 0.3), 0.0)
     core = alpha > 0.5
     if np.any(core):
         loss *= d.depth / max(float(loss[core].mean()), 1e-12)
@@ -227,7 +227,7 @@ def _corrosion(maps: WallMaps, grid: AtlasGrid, spec: Spec, d: Corrosion, seed: 
 
 
 def _crack(maps: WallMaps, grid: AtlasGrid, spec: Spec, d: Crack, seed: int) -> None:
-    rng = stream(seed, "path")
+    rng = generator(seed)
     f0 = perimeter_fraction(spec.pipe, d.s, d.theta)
     main = _crack_path(rng, d.length, d.orientation)
     paths = [(main, d.width)]
@@ -248,7 +248,7 @@ def _crack(maps: WallMaps, grid: AtlasGrid, spec: Spec, d: Crack, seed: int) -> 
     core = np.zeros(p.shape, np.float32)
     halo = np.zeros(p.shape, np.float32)
     u, v = _local(p, d.s, f0, 0.0)
-    ragged = 0.75 + 0.25 * p.fbm(stream_seed(seed, "width"), max(d.length / 8, 4 * p.texel))
+    ragged = 0.75 + 0.25 * p.fbm(sub_seed(seed, "width"), max(d.length / 8, 4 * p.texel))
     # Cracks close toward their ends.
     taper = np.clip(1.2 - (np.hypot(u, v) / (d.length / 2)) ** 2, 0.3, 1.0)
     for path, width in paths:
@@ -358,7 +358,7 @@ def _deposit_block(
     s = p.s[:, None]
     half = (span_f * p.perim / 2)[:, None]
     dv = (p.frac[None, :] - f_c) * p.perim[:, None]
-    edge = p.fbm(stream_seed(seed, "edge"), edge_lam, finest=0.001)
+    edge = p.fbm(sub_seed(seed, "edge"), edge_lam, finest=0.001)
     if full:
         across = np.ones(p.shape, np.float32)
     else:
@@ -367,16 +367,16 @@ def _deposit_block(
     along = smoothstep(d.s_start - 0.3 * ramp, d.s_start + ramp, s + 0.3 * ramp * edge)
     along *= smoothstep(d.s_end + 0.3 * ramp, d.s_end - ramp, s - 0.3 * ramp * edge)
     profile = (across * along).astype(np.float32)
-    texture = p.fbm(stream_seed(seed, "tex"), 0.03, finest=0.0003)
+    texture = p.fbm(sub_seed(seed, "tex"), 0.03, finest=0.0003)
     thick = d.thickness * np.clip(profile * (0.85 + 0.15 * texture), 0.0, 1.0)
     alpha = smoothstep(0.0, 0.12, profile)
     e = _Edit(maps, p)
     tint = _blend(
         np.broadcast_to(colour, p.shape + (3,)), second, 0.7 * smoothstep(-1.5, 2.0, texture)
     )
-    tint *= (0.92 + 0.08 * p.fbm(stream_seed(seed, "fine"), 0.004))[..., None]
+    tint *= (0.92 + 0.08 * p.fbm(sub_seed(seed, "fine"), 0.004))[..., None]
     e.coat(alpha, tint, rough, 0.0)
-    relief = crust * alpha * p.fbm(stream_seed(seed, "crust"), 0.006, finest=0.0003)
+    relief = crust * alpha * p.fbm(sub_seed(seed, "crust"), 0.006, finest=0.0003)
     e.height += (relief - e.height * alpha).astype(np.float32)
     e.displacement += thick.astype(np.float32)
     e.commit()
@@ -396,7 +396,7 @@ _LEAF_COLOURS = np.stack(
 
 
 def _leaves(maps: WallMaps, grid: AtlasGrid, spec: Spec, leaves: Leaves, seed: int) -> None:
-    rng = stream(seed, "layout")
+    rng = generator(seed)
     s_end = leaves.s_end if leaves.s_end is not None else spec.pipe.length()
     n = leaves.count
     s = rng.uniform(leaves.s_start, max(s_end, leaves.s_start), n)
@@ -414,8 +414,7 @@ def _leaves(maps: WallMaps, grid: AtlasGrid, spec: Spec, leaves: Leaves, seed: i
         if p is None:
             continue
         shape = (float(angle[i]), float(length[i]), float(width[i]), int(kind[i]))
-        look = (colour[i], float(lift[i]))
-        _leaf(maps, p, (float(s[i]), f0), shape, look, stream_seed(seed, "leaf", i))
+        _leaf(maps, p, (float(s[i]), f0), shape, (colour[i], float(lift[i])), sub_seed(seed, i))
 
 
 def _leaf_halfwidth(t: Array, kind: int) -> Array:
@@ -440,7 +439,7 @@ def _leaf(
     (s0, f0), (angle, length, width, kind), (colour, lift) = at, shape, look
     along, across = _local(p, s0, f0, angle)
     t = along / length + 0.5
-    serration = 1.0 + 0.04 * p.noise(stream_seed(seed, "serr"), max(length / 20, 2 * p.texel))
+    serration = 1.0 + 0.04 * p.noise(sub_seed(seed, "serr"), max(length / 20, 2 * p.texel))
     halfw = width * _leaf_halfwidth(t, kind) * serration
     edge = halfw - np.abs(across)
     blade = np.clip(edge / p.texel + 0.5, 0.0, 1.0) * ((t > 0) & (t < 1))
@@ -455,7 +454,7 @@ def _leaf(
     vein_d = np.abs(phase - np.round(phase)) * spacing
     vein = smoothstep(0.008 * width + p.texel / 2, 0.0, vein_d) * blade
     vein *= smoothstep(0.0, 0.3, edge / np.maximum(halfw, 1e-9))  # veins fade near the rim
-    mottle = p.fbm(stream_seed(seed, "mottle"), length / 4, finest=0.0003)
+    mottle = p.fbm(sub_seed(seed, "mottle"), length / 4, finest=0.0003)
     rim = smoothstep(0.25 * width, 0.0, edge) * blade
     e = _Edit(maps, p)
     base = np.asarray(colour, np.float32) * (1.0 + 0.15 * mottle)[..., None]
@@ -483,11 +482,11 @@ def paint_features(maps: WallMaps, grid: AtlasGrid, spec: Spec, seed: int) -> No
     openings = [(i, d) for i, d in enumerate(spec.defects) if isinstance(d, Hole | Slot)]
     surface = [(i, d) for i, d in enumerate(spec.defects) if not isinstance(d, Hole | Slot)]
     for i, d in surface:
-        _DEFECTS[d.type](maps, grid, spec, d, stream_seed(seed, "defect", i))
+        _DEFECTS[d.type](maps, grid, spec, d, sub_seed(seed, "defect", i))
     for i, dep in enumerate(spec.deposits):
-        _deposit(maps, grid, spec, dep, stream_seed(seed, "deposit", i))
+        _deposit(maps, grid, spec, dep, sub_seed(seed, "deposit", i))
     if spec.leaves is not None:
-        _leaves(maps, grid, spec, spec.leaves, stream_seed(seed, "leaves"))
+        _leaves(maps, grid, spec, spec.leaves, sub_seed(seed, "leaves"))
     for i, d in openings:
-        _DEFECTS[d.type](maps, grid, spec, d, stream_seed(seed, "defect", i))
+        _DEFECTS[d.type](maps, grid, spec, d, sub_seed(seed, "defect", i))
     log.debug("painted %d defects, %d deposits", len(spec.defects), len(spec.deposits))

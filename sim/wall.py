@@ -16,7 +16,7 @@ from .atlas import AtlasGrid
 from .colour import smoothstep
 from .materials import MATERIALS, Surface
 from .noise import Patch
-from .seeding import stream_seed
+from .seeding import sub_seed
 from .spec import Wall
 
 log = logging.getLogger(__name__)
@@ -64,7 +64,7 @@ def make_wall_maps(wall: Wall, grid: AtlasGrid, seed: int) -> WallMaps:
     recipe = MATERIALS[wall.material].recipe
     rich = float(np.clip(wall.richness_value(), 0.0, 1.0))
     colour = None if wall.colour is None else np.asarray(wall.colour, np.float32)
-    mat_seed = stream_seed(seed, wall.material)
+    mat_seed = sub_seed(seed, wall.material)
     step = max(1, _CHUNK_TEXELS // max(w, 1))
     log.debug("wall %s: %d x %d texels in chunks of %d rows", wall.material, h, w, step)
     for r0 in range(0, h, step):

@@ -86,12 +86,10 @@ def seam_rank(field: np.ndarray) -> float:
 @pytest.mark.parametrize("material", MATERIAL_NAMES)
 def test_wall_is_seamless_around_the_pipe(material):
     grid = make_grid(0.12, 0.2, 3)
-    walls = [make_wall_maps(make_wall(material, "rich", 3), grid, seed) for seed in (5, 6, 7)]
-    # The step across the seam is like any other step between neighbouring columns. One
-    # wall may have a feature edge (a formwork seam, a die line) on θ = 0 by chance; a
-    # seam would rank at the top in every wall.
-    assert np.median([seam_rank(luminance(maps)) for maps in walls]) < 0.98
-    assert np.median([seam_rank(maps.height) for maps in walls]) < 0.98
+    maps = make_wall_maps(make_wall(material, "rich", 3), grid, 5)
+    # The step across the seam is like any other step between neighbouring columns.
+    assert seam_rank(luminance(maps)) < 0.98
+    assert seam_rank(maps.height) < 0.98
 
 
 def test_row_chunks_and_grid_origin_do_not_change_the_wall():

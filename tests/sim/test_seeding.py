@@ -1,11 +1,11 @@
-"""Random streams from the scene seed: stable values, independent keys, names or integers."""
+"""Seeds from the scene seed: stable values, independent keys, names or integers."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from sim.seeding import stream, stream_seed
+from sim.seeding import stream, stream_seed, sub_seed
 
 
 def test_streams_keep_the_values_they_had_when_keys_were_one_name_and_indices():
@@ -18,6 +18,14 @@ def test_streams_keep_the_values_they_had_when_keys_were_one_name_and_indices():
     assert stream(0, "calibration").random(2).tolist() == [0.22346829372440336, 0.753836916212051]
     assert stream(5, "noise", 2).integers(0, 1000, 3).tolist() == [115, 77, 816]
     assert stream(42, "motion").normal() == 0.6184090703517183
+
+
+def test_texture_seeds_keep_the_values_every_published_wall_was_drawn_with():
+    # Pinned from sim/materials.py's sub_seed before the split: the same walls as before.
+    assert sub_seed(0, "brick") == 1934953040
+    assert sub_seed(123, "rust1") == 352765484
+    assert sub_seed(sub_seed(5, "cement"), "agg", 1) == 1489921644
+    assert sub_seed(7, 3) == 708825980
 
 
 def test_every_key_path_is_its_own_stream():
