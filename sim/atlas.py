@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from formats.grid import SThetaGrid
+
 
 @dataclass(frozen=True)
 class AtlasGrid:
@@ -38,16 +40,17 @@ class AtlasGrid:
         """Perimeter fraction of each column centre, in [0, 1)."""
         return (np.arange(self.width_px) + 0.5) / self.width_px
 
-    def to_json(self) -> dict:
-        return {
-            "coords": "s-theta",
-            "px_per_m": self.px_per_m,
-            "s_start_m": self.s_start,
-            "perimeter_m": self.perimeter_m,
-            "width_px": self.width_px,
-            "height_px": self.height_px,
-            "section": self.section,
-        }
+    def to_json(self, **extra) -> dict:
+        """The grid's json (formats.grid), with `extra` fields."""
+        grid = SThetaGrid(
+            self.px_per_m,
+            self.s_start,
+            self.perimeter_m,
+            self.width_px,
+            self.height_px,
+            self.section,
+        )
+        return grid.to_json(**extra)
 
 
 def box_perimeter(width: float, height: float) -> float:

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from formats.centreline import centreline_json
+
 from .spec import Bend, Pipe, Reducer
 
 
@@ -101,12 +103,6 @@ class Centreline:
         """s at every piece boundary, start and end included."""
         return np.array([p.s0 for p in self.pieces] + [self.length])
 
-    def bend_curvature(self, s: np.ndarray) -> np.ndarray:
-        s = np.atleast_1d(np.asarray(s, dtype=np.float64))
-        idx = self._piece_index(s)
-        curv = np.array([1.0 / p.radius if p.kind == "bend" else 0.0 for p in self.pieces])
-        return curv[idx]
-
 
 def initial_frame(heading: float, inclination: float) -> tuple[np.ndarray, np.ndarray]:
     t = np.array(
@@ -164,16 +160,4 @@ def sample_centreline(cl: Centreline, spacing: float) -> dict:
     n = max(2, int(math.ceil(cl.length / spacing)) + 1)
     s = np.unique(np.concatenate([np.linspace(0.0, cl.length, n), cl.breakpoints()]))
     pts, tan, ups = cl.frames(s)
-    size = cl.size(s)
-    out = {
-        "s": s.tolist(),
-        "points": pts.tolist(),
-        "tangents": tan.tolist(),
-        "ups": ups.tolist(),
-        "section": cl.section,
-    }
-    if cl.section == "round":
-        out["diameters"] = size[:, 0].tolist()
-    else:
-        out["widths"], out["heights"] = size[:, 0].tolist(), size[:, 1].tolist()
-    return out
+    return centreline_json(s, pts, tan, ups, cl.section, cl.size(s))

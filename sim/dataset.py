@@ -13,22 +13,22 @@ from typing import Any
 
 import numpy as np
 
+from formats.centreline import write_centreline
+from formats.files import write_json
+from formats.images import write_png
+from formats.layout import DATASET
+from formats.names import frame_name
+from formats.observed import write_camera, write_inspection
+from formats.ply import write_mesh_ply
+from formats.tum import write_tum
+
 from .camera_models import CameraModel
 from .centreline import sample_centreline
-from .fileio import write_json, write_ply, write_png, write_text
 from .geometry import concat_meshes, defect_fraction
 from .imaging import to_uint8
 from .scene import SceneModel
 from .seeding import stream
-from .sensors import quaternion_xyzw
 from .spec import Spec
-
-FRAME_NAME = "{:06d}.png"  # image names in truth/model and in the pipeline's frames/
-
-
-def frame_name(index: int) -> str:
-    return FRAME_NAME.format(index)
-
 
 # --------------------------------------------------------------------------- observed
 
@@ -80,21 +80,12 @@ def inspection_info(spec: Spec) -> dict[str, Any]:
 
 
 def write_observed_static(root: Path, model: SceneModel) -> None:
-    obs = root / "observed"
-    write_json(obs / "camera.json", nominal_camera(model.spec, model.camera).to_json())
-    write_json(obs / "inspection.json", inspection_info(model.spec))
+    obs = root / DATASET.observed
+    write_camera(obs / DATASET.camera, nominal_camera(model.spec, model.camera).to_json())
+    write_inspection(obs / DATASET.inspection, inspection_info(model.spec))
 
 
 # --------------------------------------------------------------------------- truth
-
-
-def tum_lines(times: np.ndarray, poses: np.ndarray) -> str:
-    rows = []
-    for t, pose in zip(times, poses, strict=True):
-        q = quaternion_xyzw(pose[:3, :3])
-        x, y, z = pose[:3, 3]
-        rows.append(f"{t:.6f} {x:.9f} {y:.9f} {z:.9f} {q[0]:.9f} {q[1]:.9f} {q[2]:.9f} {q[3]:.9f}")
-    return "\n".join(rows) + "\n"
 
 
 def write_colmap_model(path: Path, camera: CameraModel, poses: np.ndarray) -> None:
@@ -139,22 +130,22 @@ def defect_records(model: SceneModel) -> list[dict[str, Any]]:
 
 def write_truth_static(root: Path, model: SceneModel, times: np.ndarray, poses: np.ndarray):
     """Everything in truth/ that does not need rendered frames."""
-    truth = root / "truth"
-    write_text(truth / "trajectory.tum", tum_lines(times, poses))
-    write_colmap_model(truth / "model", model.camera, poses)
+    truth = root / DATASET.truth
+    write_tum(truth / DATASET.trajectory, times, poses)
+    write_colmap_model(truth / DATASET.model, model.camera, poses)
     solid = concat_meshes([s.mesh for s in model.surfaces if s.kind != "water"])
-    write_ply(truth / "surface.ply", solid.vertices, solid.faces, solid.normals)
+    write_mesh_ply(truth / DATASET.surface, solid.vertices, solid.faces, solid.normals)
     for s in model.surface("water"):
-        write_ply(truth / "water.ply", s.mesh.vertices, s.mesh.faces, s.mesh.normals)
+        write_mesh_ply(truth / DATASET.water, s.mesh.vertices, s.mesh.faces, s.mesh.normals)
     wall = model.surface("wall")[0]
-    write_png(truth / "atlas.png", to_uint8(wall.maps.albedo))
+    write_png(truth / DATASET.atlas, to_uint8(wall.maps.albedo), compression=6)
     write_json(
-        truth / "atlas.json",
-        model.grid.to_json() | {"encoding": "sRGB", "content": "wall albedo (base colour)"},
+        truth / DATASET.atlas_grid,
+        model.grid.to_json(encoding="sRGB", content="wall albedo (base colour)"),
     )
-    write_json(truth / "centreline.json", sample_centreline(model.centreline, spacing=1e-3))
+    write_centreline(truth / DATASET.centreline, sample_centreline(model.centreline, spacing=1e-3))
     write_json(
-        truth / "defects.json",
+        truth / DATASET.defects,
         {
             "defects": defect_records(model),
             "deposits": [d.model_dump() for d in model.spec.deposits],

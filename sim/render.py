@@ -10,36 +10,40 @@ from __future__ import annotations
 
 import json
 import logging
-import platform
 import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from formats.errors import BoreBenchError
+from formats.files import write_json, write_npy, write_text
+from formats.images import read_png, write_png
+from formats.layout import DATASET
+from formats.names import frame_name
+from formats.versions import versions
+from formats.video import write_video
+
 from .camera_models import pixel_rays
 from .centreline import build_centreline
 from .dataset import write_observed_static, write_truth_static
-from .fileio import read_png, write_json, write_npy, write_png, write_text
 from .imaging import AutoExposure, expose, metering_weights, to_uint8, vignetting_map
 from .motion import check_clearance, frame_times, make_trajectory
 from .scene import SceneModel, build_scene_model
 from .seeding import stream, stream_seed
 from .spec import Spec
 from .variant import select_variant
-from .video import write_video
 
 log = logging.getLogger(__name__)
 
 Progress = Callable[[int, int], None]
 
 
-class DatasetExistsError(FileExistsError):
+class DatasetExistsError(BoreBenchError):
     """The output folder exists and --overwrite was not given."""
 
 
@@ -50,26 +54,6 @@ class RenderResult:
     render_seconds: float
     variant: str
     spec_hash: str
-
-
-def versions() -> dict[str, str]:
-    import drjit as dr
-    import mitsuba as mi
-
-    def dist(name: str) -> str:
-        try:
-            return importlib_metadata.version(name)
-        except importlib_metadata.PackageNotFoundError:
-            return "unknown"
-
-    return {
-        "borebench": dist("borebench"),
-        "mitsuba": mi.__version__,
-        "drjit": dr.__version__,
-        "numpy": np.__version__,
-        "pycolmap": dist("pycolmap"),
-        "python": platform.python_version(),
-    }
 
 
 def check_output(out: Path, overwrite: bool) -> None:
@@ -167,7 +151,7 @@ def render_dataset(
     t1 = time.perf_counter()
     rendered = 0
     for k in range(len(times)):
-        png, ae_file = frames_dir / f"{k:06d}.png", frames_dir / f"{k:06d}.exposure"
+        png, ae_file = frames_dir / frame_name(k), frames_dir / frame_name(k, ".exposure")
         if png.exists() and ae_file.exists():
             factor = float(ae_file.read_text())
             renderer.ae.factor = factor  # carry the exposure loop across a resume
@@ -176,30 +160,30 @@ def render_dataset(
             write_png(png, image)
             write_text(ae_file, f"{factor!r}\n")
             rendered += 1
-        if spec.render.depth and not (partial / "truth" / "depth" / f"{k:06d}.npy").exists():
-            depth = renderer.mitsuba.depth(poses[k])
-            write_npy(partial / "truth" / "depth" / f"{k:06d}.npy", depth)
+        depth_file = partial / DATASET.truth / DATASET.depth / frame_name(k, ".npy")
+        if spec.render.depth and not depth_file.exists():
+            write_npy(depth_file, renderer.mitsuba.depth(poses[k]))
         factors.append(factor)
         if progress:
             progress(k + 1, len(times))
     render_seconds = time.perf_counter() - t1
 
-    frame_paths = [frames_dir / f"{k:06d}.png" for k in range(len(times))]
+    frame_paths = [frames_dir / frame_name(k) for k in range(len(times))]
     n = write_video(
-        partial / "observed" / "video.mp4",
+        partial / DATASET.observed / DATASET.video,
         (read_png(p) for p in frame_paths),
         spec.probe.camera.frame_rate,
     )
-    write_json(partial / "truth" / "exposure.json", {"frame_factor": factors})
+    write_json(partial / DATASET.truth / DATASET.exposure, {"frame_factor": factors})
     write_json(
-        partial / "metadata.json",
+        partial / DATASET.metadata,
         {
             "name": spec.name,
             "description": spec.description,
             "seed": spec.seed,
             "spec_hash": spec_hash,
             "variant": variant,
-            "versions": versions(),
+            "versions": versions("mitsuba", "drjit", "numpy", "pycolmap"),
             "frames": n,
             "frame_rate_hz": spec.probe.camera.frame_rate,
             "duration_s": n / spec.probe.camera.frame_rate,

@@ -11,33 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from formats.tum import matrix_to_quat
+
 from .camera_models import CameraModel, drjit_namespace, unproject
 
 PLUGIN = "borebench_camera"
-
-
-def quaternion_xyzw(rotation: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w) of a 3 × 3 rotation matrix."""
-    m = np.asarray(rotation, dtype=np.float64)
-    tr = np.trace(m)
-    if tr > 0:
-        w = np.sqrt(1.0 + tr) / 2
-        x, y, z = (
-            (m[2, 1] - m[1, 2]) / (4 * w),
-            (m[0, 2] - m[2, 0]) / (4 * w),
-            (m[1, 0] - m[0, 1]) / (4 * w),
-        )
-    else:
-        i = int(np.argmax(np.diag(m)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        q = np.zeros(3)
-        q[i] = np.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k]) / 2
-        q[j] = (m[j, i] + m[i, j]) / (4 * q[i])
-        q[k] = (m[k, i] + m[i, k]) / (4 * q[i])
-        w = (m[k, j] - m[j, k]) / (4 * q[i])
-        x, y, z = q
-    q = np.array([x, y, z, w])
-    return q / np.linalg.norm(q)
 
 
 def register(camera: CameraModel) -> str:
@@ -107,8 +85,8 @@ def set_pose(params: object, key: str, world_from_cam_open: np.ndarray, world_fr
     """Write shutter-open/close poses (4 × 4, OpenCV camera frame) into traversed params."""
     import mitsuba as mi
 
-    q0 = quaternion_xyzw(world_from_cam_open[:3, :3])
-    q1 = quaternion_xyzw(world_from_cam_close[:3, :3])
+    q0 = matrix_to_quat(world_from_cam_open[:3, :3])
+    q1 = matrix_to_quat(world_from_cam_close[:3, :3])
     if np.dot(q0, q1) < 0:  # shortest arc
         q1 = -q1
     params[f"{key}.q_open"] = mi.Vector4f(*map(float, q0))

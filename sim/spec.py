@@ -19,13 +19,15 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from formats.errors import BoreBenchError
+
 from .materials import MATERIALS
 from .units import Angle, Frequency, Intensity, Length, Radiance, Resolution, Speed, Time
 
 SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
 
 
-class SpecError(ValueError):
+class SpecError(BoreBenchError):
     """A scene spec that cannot be used; the message is one line naming file and field."""
 
 
@@ -669,7 +671,3 @@ def set_dotted(data: dict[str, Any], dotted: str, value: Any) -> None:
     for key in parents:
         node = node.setdefault(key, {})
     node[leaf] = value
-
-
-def list_presets() -> list[Spec]:
-    return [load_spec(p) for p in sorted(SCENES_DIR.glob("*.toml"))]

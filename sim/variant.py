@@ -15,6 +15,8 @@ import re
 import sys
 from pathlib import Path
 
+from formats.errors import BoreBenchError
+
 log = logging.getLogger(__name__)
 
 MIN_LLVM = 16
@@ -28,7 +30,7 @@ HOW_TO_GET_LLVM = (
 )
 
 
-class VariantError(RuntimeError):
+class VariantError(BoreBenchError):
     """No usable Mitsuba variant; the message says how to get one."""
 
 

@@ -9,10 +9,10 @@ import numpy as np
 import pycolmap
 import pytest
 
+from formats.video import count_frames, read_frames
 from sim.render import DatasetExistsError, FrameRenderer, render_dataset
 from sim.scene import build_scene_model
 from sim.spec import parse_spec
-from sim.video import count_frames, read_frames
 
 FRAMES = 6
 
@@ -134,7 +134,7 @@ def test_same_spec_and_seed_give_identical_frames(tiny_spec, variant):
 
 
 def test_video_decodes_to_the_rendered_frames(dataset):
-    frames = [f for _, f in read_frames(dataset / "observed" / "video.mp4")]
+    frames = [f for _, _, f in read_frames(dataset / "observed" / "video.mp4")]
     assert len(frames) == FRAMES and frames[0].shape == (128, 128, 3)
     assert frames[0].mean() > 5  # lit by the LEDs, not black
 

@@ -1,0 +1,39 @@
+"""PNG images, 8- or 16-bit, grey, RGB or RGBA, in RGB channel order, written atomically."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .errors import InputError
+from .files import write_bytes
+
+_TO_BGR = {3: cv2.COLOR_RGB2BGR, 4: cv2.COLOR_RGBA2BGRA}
+_TO_RGB = {3: cv2.COLOR_BGR2RGB, 4: cv2.COLOR_BGRA2RGBA}
+
+
+def encode_png(image: np.ndarray, compression: int = 1) -> bytes:
+    """PNG bytes of an image (compression 0-9: 1 is fast, 6 is compact)."""
+    arr = np.ascontiguousarray(image)
+    if arr.ndim == 3 and arr.shape[2] in _TO_BGR:
+        arr = cv2.cvtColor(arr, _TO_BGR[arr.shape[2]])
+    ok, data = cv2.imencode(".png", arr, [cv2.IMWRITE_PNG_COMPRESSION, compression])
+    if not ok:
+        raise OSError(f"could not encode a {arr.shape} {arr.dtype} image as PNG")
+    return data.tobytes()
+
+
+def write_png(path: Path, image: np.ndarray, compression: int = 1) -> None:
+    write_bytes(path, encode_png(image, compression))
+
+
+def read_png(path: Path) -> np.ndarray:
+    """An image file as RGB(A) or grey, 8- or 16-bit; InputError when it is not one."""
+    arr = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if arr is None:
+        raise InputError(f"{path}: not a readable image")
+    if arr.ndim == 3 and arr.shape[2] in _TO_RGB:
+        arr = cv2.cvtColor(arr, _TO_RGB[arr.shape[2]])
+    return arr
