@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import re
 import tomllib
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Mapping, Sequence
@@ -23,52 +22,12 @@ from fnmatch import fnmatchcase
 from pathlib import Path
 from typing import Any
 
-from pipeline.fileio import atomic_path
+from formats.errors import BoreBenchError
+from formats.files import atomic_path, write_json
+
+from . import catalogue
 
 log = logging.getLogger(__name__)
-
-KNOWN_METRICS: frozenset[str] = frozenset(
-    {
-        "trajectory.registered_fraction",
-        "trajectory.ate_rmse_sim3",
-        "trajectory.ate_rmse_se3",
-        "trajectory.rpe_per_m",
-        "trajectory.scale_error",
-        "geometry.accuracy_mean",
-        "geometry.accuracy_median",
-        "geometry.accuracy_sigma",
-        "geometry.accuracy_p95",
-        "geometry.deviation_mean",
-        "geometry.deviation_max",
-        "geometry.deviation_min",
-        "geometry.deviation_sigma",
-        "geometry.completeness_mean",
-        "geometry.completeness_median",
-        "geometry.completeness",
-        "geometry.precision",
-        "geometry.recall",
-        "geometry.fscore",
-        "fit.diameter_error",
-        "fit.axis_angle_error",
-        "surface.truth_area",
-        "surface.mesh_area",
-        "surface.mesh_coverage",
-        "surface.panorama_area",
-        "surface.panorama_coverage",
-        "surface.panorama_mesh_ratio",
-        "panorama.displacement_median",
-        "panorama.displacement_p95",
-        "panorama.ncc",
-        "panorama.defect_error_max",
-        "profile.error_mean",
-        "profile.error_sigma",
-        "cost.total_s",
-        "cost.peak_rss_bytes",
-    }
-)
-# Stage timings are named after the method's stages (cost.sfm_s, cost.unwrap_s, ...), which
-# differ between methods, so they are accepted by shape rather than listed.
-COST_STAGE_PATTERN = re.compile(r"cost\.[a-z][a-z0-9_]*_s")
 
 BASELINE_SCHEMA = 1
 WILDCARD = "*"
@@ -82,7 +41,7 @@ _ROUNDING = 1e-12
 Job = tuple[str, str, Any]  # (scene, method, seed)
 
 
-class GateError(Exception):
+class GateError(BoreBenchError):
     """Bad gates or baseline input; the message is one line naming the file and the field."""
 
 
@@ -134,8 +93,8 @@ class Outcome:
 
 
 def is_known_metric(name: str) -> bool:
-    """Whether `name` is a metric the scorer produces."""
-    return name in KNOWN_METRICS or COST_STAGE_PATTERN.fullmatch(name) is not None
+    """Whether `name` is a catalogue metric (or an alias of one)."""
+    return catalogue.is_known(name)
 
 
 # --- gates file ------------------------------------------------------------------------------
@@ -164,8 +123,8 @@ def _metric(table: Mapping[str, Any], where: str) -> str:
     if not isinstance(metric, str):
         raise GateError(f"{where}.metric: expected a string, got {metric!r}")
     if not is_known_metric(metric):
-        raise GateError(f"{where}.metric: unknown metric {metric!r}")
-    return metric
+        raise GateError(f"{where}.metric: unknown metric {metric!r} (see docs/metrics.md)")
+    return catalogue.canonical(metric)
 
 
 def _tables(data: Mapping[str, Any], key: str, source: str) -> list[Mapping[str, Any]]:
@@ -286,13 +245,20 @@ def group_jobs(rows: Iterable[Mapping[str, Any]]) -> dict[Job, tuple[str, dict[s
         old_status, values = jobs.get(job, ("complete", {}))
         if status == "failed":
             old_status = "failed"
-        name = row.get("name")
+        name = _canonical(row.get("name"))
         if name is not None:  # a failed job may come as a single row without a metric
-            if name in values:
+            value = _number(row.get("value"))
+            if name in values and values[name] != value:
                 log.warning("job %s: metric %s given twice; the last value counts", job, name)
-            values[name] = _number(row.get("value"))
+            values[name] = value
         jobs[job] = (old_status, values)
     return jobs
+
+
+def _canonical(name: str | None) -> str | None:
+    """A row's metric under its catalogue name (older histories hold aliases); names the
+    catalogue does not know are kept as they are."""
+    return catalogue.canonical(name) if name is not None and is_known_metric(name) else name
 
 
 def _sorted_jobs(jobs: Mapping[Job, Any]) -> list[Job]:
@@ -358,7 +324,7 @@ def evaluate(
     baseline: dict[tuple[str, str, Any, str], float | None] | None = None
     if baseline_rows is not None:
         baseline = {
-            (r["scene"], r["method"], r["seed"], r["name"]): _number(r.get("value"))
+            (r["scene"], r["method"], r["seed"], _canonical(r["name"])): _number(r.get("value"))
             for r in baseline_rows
         }
 
@@ -498,8 +464,7 @@ def write_baseline(rows: Iterable[Mapping[str, Any]], path: Path) -> Path:
     """Save the complete jobs' metrics as a baseline file, atomically."""
     path = Path(path)
     data = {"schema": BASELINE_SCHEMA, "metrics": baseline_metrics(rows)}
-    with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
+    write_json(path, data, allow_nan=False)
     log.info("%s: baseline of %d metrics", path, len(data["metrics"]))
     return path
 

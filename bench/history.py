@@ -16,14 +16,17 @@ import io
 import json
 import logging
 import math
-import os
 import sqlite3
-import tempfile
 from collections.abc import Iterator
 from datetime import UTC, datetime
 from pathlib import Path
 from types import TracebackType
 from typing import Any
+
+from formats.errors import BoreBenchError
+from formats.files import write_text
+
+from . import catalogue
 
 log = logging.getLogger(__name__)
 
@@ -99,7 +102,7 @@ _JOB_OPTIONAL = (
 BUSY_TIMEOUT_MS = 30000
 
 
-class HistoryError(Exception):
+class HistoryError(BoreBenchError):
     """A results database that cannot be opened, read or written as asked."""
 
 
@@ -410,14 +413,6 @@ class History:
             raise HistoryError(f"{self.path}: no sweep with id {sweep_id}")
         return dict(row)
 
-    def metric_unit(self, name: str) -> str | None:
-        """The unit a metric is recorded in (None if it never was)."""
-        with self._read() as conn:
-            row = conn.execute(
-                "SELECT unit FROM metrics WHERE name = ? AND unit IS NOT NULL LIMIT 1", (name,)
-            ).fetchone()
-        return None if row is None else row[0]
-
     def jobs(self, sweep_id: int) -> list[dict]:
         """The sweep's jobs in recording order, JSON columns decoded."""
         rows = self.conn.execute("SELECT * FROM jobs WHERE sweep_id = ? ORDER BY id", (sweep_id,))
@@ -444,15 +439,20 @@ class History:
     ) -> list[dict]:
         """One metric across all sweeps, complete jobs only, ordered by sweep start time.
 
-        `git_commit` is the job's, else its sweep's.
+        `git_commit` is the job's, else its sweep's. A catalogue metric is also found
+        under its aliases (the names older sweeps wrote), once per job.
         """
+        names = [name]
+        if catalogue.is_known(name):
+            canonical = catalogue.canonical(name)
+            names = [canonical, *catalogue.info(canonical).aliases]
         query = (
             "SELECT s.name AS sweep, s.started, j.scene, j.method, j.seed, "
-            "COALESCE(j.git_commit, s.git_commit) AS git_commit, m.value "
+            "COALESCE(j.git_commit, s.git_commit) AS git_commit, m.value, j.id AS job_id "
             "FROM metrics m JOIN jobs j ON j.id = m.job_id JOIN sweeps s ON s.id = j.sweep_id "
-            "WHERE m.name = ? AND j.status = 'complete'"
+            f"WHERE m.name IN ({', '.join('?' * len(names))}) AND j.status = 'complete'"
         )
-        params: list[Any] = [name]
+        params: list[Any] = list(names)
         if scene is not None:
             query += " AND j.scene = ?"
             params.append(scene)
@@ -460,7 +460,13 @@ class History:
             query += " AND j.method = ?"
             params.append(method)
         query += " ORDER BY s.started, s.id, j.scene, j.method, j.seed, j.id, m.rowid"
-        return [dict(row) for row in self.conn.execute(query, params)]
+        rows, seen = [], set()
+        for row in map(dict, self.conn.execute(query, params)):
+            job = row.pop("job_id")
+            if job not in seen:  # an alias and its metric are one number: once per job
+                seen.add(job)
+                rows.append(row)
+        return rows
 
     # -- export ------------------------------------------------------------------------------
 
@@ -485,30 +491,6 @@ class History:
             text = buffer.getvalue()
         else:
             text = json.dumps({"sweep": name, "jobs": jobs, "metrics": metrics}, indent=2) + "\n"
-        write_text_atomically(path, text)
+        write_text(path, text)
         log.info("exported sweep %r (%d metric rows) to %s", name, len(metrics), path)
         return path
-
-
-def write_text_atomically(path: Path, text: str) -> None:
-    """Write `text` to `path` so that a reader sees the old file or the whole new one."""
-    # The temporary file lives in the target folder: os.replace is atomic only within one
-    # file system.
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        # mkstemp makes the file private (0600); an export is for sharing, so keep the mode
-        # of the file it replaces, else the usual 0644.
-        try:
-            mode = path.stat().st_mode & 0o777
-        except FileNotFoundError:
-            mode = 0o644
-        os.chmod(tmp, mode)
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise

@@ -341,8 +341,21 @@ def test_known_metrics():
     assert not gates.is_known_metric("cost.unwrap")
     assert not gates.is_known_metric("panorama.foo")
     assert gates.is_known_metric("geometry.deviation_min")  # GOM-style, signed
-    assert gates.is_known_metric("geometry.completeness")
-    assert len(gates.KNOWN_METRICS) == 35
+    assert gates.is_known_metric("geometry.completeness")  # the alias of geometry.recall
+
+
+def test_a_rule_on_an_alias_gates_the_metric_it_names(tmp_path):
+    path = tmp_path / "g.toml"
+    path.write_text('[[absolute]]\nmetric = "geometry.completeness"\nmin = 0.9\n')
+    absolute, _ = gates.load_gates(path)
+    assert absolute[0].metric == "geometry.recall"
+    # An older history wrote both names for one number: counted once, no double rows.
+    rows = [
+        {"scene": "s", "method": "m", "seed": 0, "name": n, "value": 0.8, "unit": "1"}
+        for n in ("geometry.completeness", "geometry.recall")
+    ]
+    outcomes = evaluate(rows, absolute, [])
+    assert len(outcomes) == 1 and not outcomes[0].passed and outcomes[0].value == 0.8
 
 
 def test_shipped_gates_load_and_pass_a_healthy_tiny_run():
