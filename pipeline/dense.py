@@ -12,44 +12,52 @@ size (from inspection.json). Each depth map, its colour and its rectified camera
 from __future__ import annotations
 
 import logging
+import shutil
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pycolmap
+from pydantic import Field
 
-from .fileio import InputError, read_image, read_json, write_image, write_json
-from .observed import load_inspection
-from .stage import is_done, mark_done, stage_key
+from formats.errors import InputError
+from formats.files import read_json_object, write_json, write_npy
+from formats.images import read_png, write_png
+from formats.layout import DATASET, RUN
+from formats.observed import read_inspection
+
+from .colmap_model import poses_by_name, read_model
+from .stage import Observed, Produced, StageConf
 from .stereo import baseline_angle_deg, pair_depth, rect_extrinsic
 
 log = logging.getLogger(__name__)
 
 NAME = "dense"
-confs: dict[str, dict[str, Any]] = {
-    "sgbm": {
-        "baseline_sizes": 0.08,
-        "max_baseline_sizes": 0.25,
-        "min_angle_deg": 60.0,
-        "depth_sizes": [0.2, 2.0],
-        "block": 5,
-        # Rounds of stereo.refine_disparity after SGBM (0: SGBM's own sub-pixel step). It
-        # fixes SGBM's pull to integers on a clean slanted plane (tests), but on rendered
-        # brick-well it made the mesh worse (accuracy median 1.7 mm against 1.0 mm, F-score
-        # 0.98 against 0.99): render noise and video compression outweigh the bias there.
-        "subpixel_rounds": 0,
-    },
+INPUTS = {
+    "views_json": Produced("views.json"),
+    "views": Produced("views"),
+    "sparse": Produced(RUN.sparse),
+    "inspection": Observed(DATASET.inspection),
 }
+OUTPUTS = ("dense",)
 
 
-def panorama_poses(rec: pycolmap.Reconstruction) -> dict[str, np.ndarray]:
-    """frame name → 4×4 world_from_cam of the panorama camera."""
-    out = {}
-    for i in rec.reg_image_ids():
-        m = np.eye(4)
-        m[:3] = rec.images[i].cam_from_world().inverse().matrix()
-        out[rec.images[i].name] = m
-    return dict(sorted(out.items()))
+class Conf(StageConf):
+    """baseline_sizes / max_baseline_sizes: the partner panorama's distance, in pipe
+    sizes; min_angle_deg: the least angle between a view's axis and the baseline;
+    depth_sizes: the depths kept; block: SGBM's block size. subpixel_rounds: rounds of
+    stereo.refine_disparity after SGBM (0: SGBM's own sub-pixel step); it fixes SGBM's
+    pull to integers on a clean slanted plane (tests), but on rendered brick-well it made
+    the mesh worse (render noise and video compression outweigh the bias there)."""
+
+    baseline_sizes: float = Field(0.08, gt=0)
+    max_baseline_sizes: float = Field(0.25, gt=0)
+    min_angle_deg: float = Field(60.0, ge=0, le=90)
+    depth_sizes: tuple[float, float] = (0.2, 2.0)
+    block: int = Field(5, ge=1)
+    subpixel_rounds: int = Field(0, ge=0)
+
+
+confs = {"sgbm": Conf()}
 
 
 def view_pose(world_from_pano: np.ndarray, cam_from_rig: np.ndarray) -> np.ndarray:
@@ -73,15 +81,15 @@ def partners(poses: dict[str, np.ndarray], min_b: float, max_b: float) -> list[t
 
 
 def stereo_jobs(
-    poses: dict[str, np.ndarray], views: dict[str, Any], conf: dict[str, Any], size: float
+    poses: dict[str, np.ndarray], views: dict[str, Any], conf: Conf, size: float
 ) -> list[tuple[str, str, str]]:
     """(frame, partner, view) of every pair of views to match."""
     jobs = []
-    pairs = partners(poses, conf["baseline_sizes"] * size, conf["max_baseline_sizes"] * size)
+    pairs = partners(poses, conf.baseline_sizes * size, conf.max_baseline_sizes * size)
     for a, b in pairs:
         for view, v in views.items():
             axis = view_pose(poses[a], v["cam_from_rig_rotation"])[:3, 2]
-            if baseline_angle_deg(axis, poses[a][:3, 3], poses[b][:3, 3]) >= conf["min_angle_deg"]:
+            if baseline_angle_deg(axis, poses[a][:3, 3], poses[b][:3, 3]) >= conf.min_angle_deg:
                 jobs.append((a, b, view))
     return jobs
 
@@ -91,42 +99,36 @@ def intrinsics(camera: dict[str, Any]) -> np.ndarray:
     return np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
 
 
-def main(
-    conf: dict[str, Any], views_json: Path, sparse: Path, inspection_json: Path, out_dir: Path
-) -> Path:
-    out_dir = Path(out_dir)
-    dense = out_dir / "dense"
-    inputs = {"views": views_json, "sparse": sparse, "inspection": inspection_json}
-    key = stage_key(NAME, conf, inputs)
-    if is_done(out_dir, NAME, key):
-        return dense
-    size = load_inspection(inspection_json).size
-    views = read_json(views_json, "the reproject stage's views.json")["views"]
-    poses = panorama_poses(pycolmap.Reconstruction(str(sparse)))
+def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
+    dense = Path(out_dir) / "dense"
+    size = read_inspection(inputs["inspection"]).size
+    views = read_json_object(inputs["views_json"], "the reproject stage's views.json")["views"]
+    poses = poses_by_name(read_model(inputs["sparse"]))
     jobs = stereo_jobs(poses, views, conf, size)
     if not jobs:
         raise InputError(
-            f"{sparse}: no pair of panoramas {conf['baseline_sizes']}-"
-            f"{conf['max_baseline_sizes']} pipe sizes apart with a view across the baseline"
+            f"{inputs['sparse']}: no pair of panoramas {conf.baseline_sizes}-"
+            f"{conf.max_baseline_sizes} pipe sizes apart with a view across the baseline"
         )
-    (dense / "depth").mkdir(parents=True, exist_ok=True)
-    z_range = (conf["depth_sizes"][0] * size, conf["depth_sizes"][1] * size)
-    records, views_dir = [], Path(views_json).parent / "views"
+    shutil.rmtree(dense, ignore_errors=True)
+    (dense / "depth").mkdir(parents=True)
+    z_range = (conf.depth_sizes[0] * size, conf.depth_sizes[1] * size)
+    records, views_dir = [], inputs["views"]
     for a, b, view in jobs:
         cam_from_rig = views[view]["cam_from_rig_rotation"]
         depth, colour, pair = pair_depth(
-            read_image(views_dir / view / a),
-            read_image(views_dir / view / b),
+            read_png(views_dir / view / a),
+            read_png(views_dir / view / b),
             intrinsics(views[view]["camera"]),
             view_pose(poses[a], cam_from_rig),
             view_pose(poses[b], cam_from_rig),
             z_range,
-            conf["block"],
-            conf["subpixel_rounds"],
+            conf.block,
+            conf.subpixel_rounds,
         )
         stem = f"{Path(a).stem}-{view}"
-        np.save(dense / "depth" / f"{stem}.npy", depth)
-        write_image(dense / "depth" / f"{stem}.png", colour)
+        write_npy(dense / "depth" / f"{stem}.npy", depth)
+        write_png(dense / "depth" / f"{stem}.png", colour)
         records.append(
             {
                 "name": stem,
@@ -145,5 +147,4 @@ def main(
         {"path": "cpu-sgbm", "z_range_m": list(z_range), "depths": records},
     )
     log.info("dense: %d depth maps, %.0f %% of pixels with depth", len(records), 100 * valid)
-    mark_done(out_dir, NAME, key, {"depths": len(records), "valid_fraction": valid})
     return dense

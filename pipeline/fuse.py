@@ -11,22 +11,38 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import Any
 
 import numpy as np
+from pydantic import Field
 
-from .fileio import InputError, atomic_path, read_image, read_json, write_json
-from .observed import load_inspection
-from .stage import is_done, mark_done, stage_key
+from formats.errors import InputError
+from formats.files import read_json_object, write_json
+from formats.images import read_png
+from formats.layout import DATASET, RUN
+from formats.observed import read_inspection
+from formats.ply import write_open3d
+
+from .stage import Observed, Produced, StageConf
 
 log = logging.getLogger(__name__)
 
 NAME = "fuse"
-confs: dict[str, dict[str, Any]] = {
-    # voxel_sizes: voxel edge per pipe size; trunc_voxels: TSDF truncation; min_weight:
-    # observations a surface voxel needs to be kept (one depth map alone is noisy).
-    "tsdf": {"voxel_sizes": 0.004, "trunc_voxels": 4, "block_resolution": 8, "min_weight": 2.0},
-}
+INPUTS = {"dense": Produced("dense"), "inspection": Observed(DATASET.inspection)}
+OUTPUTS = (RUN.mesh, RUN.dense, RUN.mesh_record)
+
+
+class Conf(StageConf):
+    """voxel_sizes: voxel edge per pipe size; trunc_voxels: TSDF truncation;
+    block_resolution: voxels per block edge; min_weight: observations a surface voxel
+    needs to be kept (one depth map alone is noisy)."""
+
+    voxel_sizes: float = Field(0.004, gt=0)
+    trunc_voxels: float = Field(4, gt=0)
+    block_resolution: int = Field(8, ge=1)
+    min_weight: float = Field(2.0, ge=0)
+
+
+confs = {"tsdf": Conf()}
 
 
 def new_grid(voxel: float, block_resolution: int, block_count: int):
@@ -69,63 +85,53 @@ def integrate(
     )
 
 
-def fuse_depths(records: list[dict], depth_dir: Path, conf: dict, size: float, depth_max: float):
+def fuse_depths(records: list[dict], depth_dir: Path, conf: Conf, size: float, depth_max: float):
     """The TSDF grid of every depth map in `records` (depths.json entries)."""
-    voxel = conf["voxel_sizes"] * size
+    voxel = conf.voxel_sizes * size
     # Blocks to reserve: the grid grows on demand, this only sizes its hash map.
-    grid = new_grid(voxel, conf["block_resolution"], 50000)
+    grid = new_grid(voxel, conf.block_resolution, 50000)
     for r in records:
         depth = np.load(depth_dir / f"{r['name']}.npy")
-        colour = read_image(depth_dir / f"{r['name']}.png")
+        colour = read_png(depth_dir / f"{r['name']}.png")
         integrate(
             grid,
             depth,
             colour,
             np.array(r["intrinsic"]),
             np.array(r["rect_from_world"]),
-            conf["trunc_voxels"],
+            conf.trunc_voxels,
             depth_max,
         )
     return grid
 
 
-def main(conf: dict[str, Any], dense: Path, inspection_json: Path, out_dir: Path) -> Path:
-    import open3d as o3d
-
+def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     out_dir = Path(out_dir)
-    mesh_path = out_dir / "mesh.ply"
-    key = stage_key(NAME, conf, {"dense": dense, "inspection": inspection_json})
-    if is_done(out_dir, NAME, key):
-        return mesh_path
-    size = load_inspection(inspection_json).size
-    info = read_json(Path(dense) / "depths.json", "the dense stage's depths.json")
+    mesh_path = out_dir / RUN.mesh
+    dense = inputs["dense"]
+    size = read_inspection(inputs["inspection"]).size
+    info = read_json_object(dense / "depths.json", "the dense stage's depths.json")
     records = [r for r in info["depths"] if r["valid_fraction"] > 0]
     if not records:
         raise InputError(f"{dense}/depths.json: no depth map holds any depth; nothing to fuse")
     grid = fuse_depths(records, Path(dense) / "depth", conf, size, info["z_range_m"][1])
-    mesh = grid.extract_triangle_mesh(weight_threshold=conf["min_weight"]).to_legacy()
-    cloud = grid.extract_point_cloud(weight_threshold=conf["min_weight"]).to_legacy()
+    mesh = grid.extract_triangle_mesh(weight_threshold=conf.min_weight).to_legacy()
+    cloud = grid.extract_point_cloud(weight_threshold=conf.min_weight).to_legacy()
     if len(mesh.triangles) == 0:
         raise InputError(f"{dense}: the fused depth maps gave no surface (too few agree)")
-    for path, write in (
-        (mesh_path, lambda p: o3d.io.write_triangle_mesh(str(p), mesh)),
-        (out_dir / "dense.ply", lambda p: o3d.io.write_point_cloud(str(p), cloud)),
-    ):
-        with atomic_path(path) as tmp:
-            write(tmp.with_suffix(".ply"))
-            tmp.with_suffix(".ply").replace(tmp)
+    write_open3d(mesh_path, mesh)
+    write_open3d(out_dir / RUN.dense, cloud)
     area = float(mesh.get_surface_area())
     write_json(
-        out_dir / "mesh.json",
+        out_dir / RUN.mesh_record,
         {
             "path": info.get("path", "cpu-sgbm") + "+tsdf",
             "depth_maps": len(records),
-            "voxel_m": conf["voxel_sizes"] * size,
+            "voxel_m": conf.voxel_sizes * size,
             "triangles": len(mesh.triangles),
             "points": len(cloud.points),
             "area_m2": area,
         },
     )
     log.info("fuse: %d depth maps, %d triangles, %.3f m²", len(records), len(mesh.triangles), area)
-    mark_done(out_dir, NAME, key, {"area_m2": area})
     return mesh_path

@@ -10,20 +10,36 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pycolmap
+from pydantic import Field
 
-from .fileio import atomic_path, write_json
-from .stage import is_done, mark_done, stage_key
+from formats.files import write_json
+from formats.layout import RUN
+from formats.ply import write_open3d
+
+from .colmap_model import read_model
+from .stage import Produced, StageConf
 
 log = logging.getLogger(__name__)
 
 NAME = "mesh"
-confs: dict[str, dict[str, Any]] = {
-    "poisson-trimmed": {"depth": 9, "density_quantile": 0.05, "max_gap_spacings": 3.0},
-}
+INPUTS = {"sparse": Produced(RUN.sparse)}
+OUTPUTS = (RUN.mesh_record, RUN.mesh)
+
+
+class Conf(StageConf):
+    """depth: Poisson octree depth; density_quantile: the least supported share of the
+    surface removed; max_gap_spacings: triangles further than this many point spacings
+    from every point are removed."""
+
+    depth: int = Field(9, ge=4, le=12)
+    density_quantile: float = Field(0.05, ge=0, lt=1)
+    max_gap_spacings: float = Field(3.0, gt=0)
+
+
+confs = {"poisson-trimmed": Conf()}
 
 
 def oriented_points(rec: pycolmap.Reconstruction) -> tuple[np.ndarray, np.ndarray]:
@@ -40,17 +56,17 @@ def oriented_points(rec: pycolmap.Reconstruction) -> tuple[np.ndarray, np.ndarra
     return np.array(pts).reshape(-1, 3), np.array(normals).reshape(-1, 3)
 
 
-def surface_from_points(points: np.ndarray, normals: np.ndarray, conf: dict[str, Any]):
+def surface_from_points(points: np.ndarray, normals: np.ndarray, conf: Conf):
     """Trimmed Poisson surface (an Open3D TriangleMesh) of oriented points."""
     import open3d as o3d
 
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     pcd.normals = o3d.utility.Vector3dVector(normals)
     mesh, density = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
-        pcd, depth=conf["depth"], linear_fit=True
+        pcd, depth=conf.depth, linear_fit=True
     )
     density = np.asarray(density)
-    mesh.remove_vertices_by_mask(density < np.quantile(density, conf["density_quantile"]))
+    mesh.remove_vertices_by_mask(density < np.quantile(density, conf.density_quantile))
     # Poisson closes holes; keep only triangles near the points that support them.
     spacing = float(np.median(np.asarray(pcd.compute_nearest_neighbor_distance())))
     centres = np.asarray(mesh.vertices)[np.asarray(mesh.triangles)].mean(axis=1)
@@ -59,33 +75,25 @@ def surface_from_points(points: np.ndarray, normals: np.ndarray, conf: dict[str,
             pcd
         )
     )
-    mesh.remove_triangles_by_mask(gap > conf["max_gap_spacings"] * spacing)
+    mesh.remove_triangles_by_mask(gap > conf.max_gap_spacings * spacing)
     mesh.remove_unreferenced_vertices()
     return mesh, spacing
 
 
-def main(conf: dict[str, Any], sparse: Path, out_dir: Path) -> Path:
-    import open3d as o3d
-
+def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     out_dir = Path(out_dir)
-    mesh_path = out_dir / "mesh.ply"
-    key = stage_key(NAME, conf, {"sparse": sparse})
-    if is_done(out_dir, NAME, key):
-        return mesh_path
-    rec = pycolmap.Reconstruction(str(sparse))
-    points, normals = oriented_points(rec)
+    record = out_dir / RUN.mesh_record
+    (out_dir / RUN.mesh).unlink(missing_ok=True)  # an earlier run's
+    points, normals = oriented_points(read_model(inputs["sparse"]))
     if len(points) < 50:
         log.warning("mesh: only %d points; no surface", len(points))
-        write_json(out_dir / "mesh.json", {"points": len(points), "area_m2": 0.0})
-        mark_done(out_dir, NAME, key)
-        return mesh_path
+        write_json(record, {"points": len(points), "area_m2": 0.0})
+        return record
     mesh, spacing = surface_from_points(points, normals, conf)
-    with atomic_path(mesh_path) as tmp:
-        o3d.io.write_triangle_mesh(str(tmp.with_suffix(".ply")), mesh)
-        tmp.with_suffix(".ply").replace(tmp)
+    write_open3d(out_dir / RUN.mesh, mesh)
     area = float(mesh.get_surface_area())
     write_json(
-        out_dir / "mesh.json",
+        record,
         {
             "points": len(points),
             "point_spacing_m": spacing,
@@ -96,5 +104,4 @@ def main(conf: dict[str, Any], sparse: Path, out_dir: Path) -> Path:
     log.info(
         "mesh: %d triangles, %.1f mm² from %d points", len(mesh.triangles), area * 1e6, len(points)
     )
-    mark_done(out_dir, NAME, key, {"area_m2": area})
-    return mesh_path
+    return record

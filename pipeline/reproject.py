@@ -18,18 +18,31 @@ import logging
 import math
 import shutil
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import pycolmap
+from pydantic import Field
 
-from .fileio import InputError, read_image, write_image, write_json
-from .observed import load_camera, load_inspection
-from .stage import is_done, mark_done, stage_key
+from formats.errors import InputError
+from formats.files import write_json
+from formats.images import read_png, write_png
+from formats.layout import DATASET, RUN
+from formats.names import frame_names
+from formats.observed import read_camera, read_inspection
+
+from .equirect import equirect_pixels
+from .stage import Observed, Produced, StageConf
 
 log = logging.getLogger(__name__)
 
 NAME = "reproject"
+INPUTS = {
+    "frames": Produced(RUN.frames),
+    "camera": Observed(DATASET.camera),
+    "inspection": Observed(DATASET.inspection),
+}
+OUTPUTS = ("views.json", "views")
 # Each view: forward direction and image-down direction in the panorama camera's frame.
 CUBE = {
     "front": ((0, 0, 1), (0, 1, 0)),
@@ -46,17 +59,31 @@ TURNED = {  # the cube turned 45° about the vertical: four more horizontal view
     "back-left": ((-_S, 0, -_S), (0, 1, 0)),
     "front-left": ((-_S, 0, _S), (0, 1, 0)),
 }
-confs: dict[str, dict[str, Any]] = {
-    # size: view width = height in pixels ("auto": the panorama's own pixel density,
-    # a quarter of its width); fov in degrees; drop: the face that shows the platform;
-    # widen: the face widened to widen_deg. "auto" takes both from inspection.json: a
-    # shaft camera hangs from a rope (drop up, widen down the shaft); an axial camera on a
-    # pole has it behind (drop back), on a crawler below (drop down), and looks along
-    # the pipe (widen front).
-    "paper": {"size": "auto", "fov_deg": 90.0, "drop": "auto", "widen": "auto", "widen_deg": 120.0},
-    # The paper's CCTV-like baselines: one perspective only.
-    "side-view": {"size": "auto", "fov_deg": 90.0, "only": "side"},
-    "front-view": {"size": "auto", "fov_deg": 90.0, "only": "front"},
+Face = Literal["front", "right", "back", "left", "up", "down"]
+
+
+class Conf(StageConf):
+    """size: view width = height in pixels ("auto": the panorama's own pixel density, a
+    quarter of its width); fov_deg: the views' field of view; drop: the face that shows
+    the platform; widen: the face widened to widen_deg. "auto" takes both from
+    inspection.json: a shaft camera hangs from a rope (drop up, widen down the shaft); an
+    axial camera on a pole has it behind (drop back), on a crawler below (drop down), and
+    looks along the pipe (widen front). only: one perspective instead of nine (the
+    paper's CCTV-like baselines), looking at the wall ("side") or along the pipe
+    ("front")."""
+
+    size: Literal["auto"] | int = "auto"
+    fov_deg: float = Field(90.0, gt=0, lt=180)
+    drop: Literal["auto"] | Face | None = "auto"
+    widen: Literal["auto"] | Face | None = "auto"
+    widen_deg: float = Field(120.0, gt=0, lt=180)
+    only: Literal["side", "front"] | None = None
+
+
+confs = {
+    "paper": Conf(),
+    "side-view": Conf(only="side"),
+    "front-view": Conf(only="front"),
 }
 
 
@@ -77,17 +104,17 @@ def side_face(mount: str) -> str:
     return "front" if mount == "transverse" else "right"
 
 
-def resolve_scheme(conf: dict[str, Any], mount: str, platform: str) -> dict[str, Any]:
+def resolve_scheme(conf: Conf, mount: str, platform: str) -> dict[str, Any]:
     """The conf with "auto" and "only" turned into explicit faces for this probe."""
-    out = dict(conf)
-    if "only" in conf:
-        face = along_pipe_face(mount) if conf["only"] == "front" else side_face(mount)
+    out = conf.model_dump()
+    if conf.only is not None:
+        face = along_pipe_face(mount) if conf.only == "front" else side_face(mount)
         out.update(views=[face], drop=None, widen=None)
         return out
     drop, widen = platform_faces(mount, platform)
-    if conf["drop"] == "auto":
+    if conf.drop == "auto":
         out["drop"] = drop
-    if conf["widen"] == "auto":
+    if conf.widen == "auto":
         out["widen"] = widen
     return out
 
@@ -115,28 +142,15 @@ def nine_views(conf: dict[str, Any]) -> dict[str, tuple[np.ndarray, float]]:
     return out
 
 
-def view_size(conf: dict[str, Any], pano: pycolmap.Camera) -> int:
+def view_size(conf: Conf, pano: pycolmap.Camera) -> int:
     """Views at the panorama's pixel density: a 90° view spans a quarter of its width."""
-    return pano.width // 4 if conf["size"] == "auto" else int(conf["size"])
+    return pano.width // 4 if conf.size == "auto" else int(conf.size)
 
 
 def pinhole(size: int, fov_deg: float) -> pycolmap.Camera:
     f = size / 2 / math.tan(math.radians(fov_deg) / 2)
     return pycolmap.Camera(
         model="PINHOLE", width=size, height=size, params=[f, f, size / 2, size / 2]
-    )
-
-
-def equirect_pixels(pano: pycolmap.Camera, dirs: np.ndarray) -> np.ndarray:
-    """COLMAP's EQUIRECTANGULAR projection of directions (N, 3) → pixels (N, 2).
-
-    Written out because pycolmap's img_from_cam gives NaN behind the camera (z < 0),
-    which a 360° camera sees; it agrees with pycolmap in front (tests)."""
-    x, y, z = dirs.T
-    lon = np.arctan2(x, z)
-    lat = np.arcsin(np.clip(y / np.linalg.norm(dirs, axis=1), -1, 1))
-    return np.stack(
-        [pano.width * (0.5 + lon / (2 * math.pi)), pano.height * (0.5 + lat / math.pi)], 1
     )
 
 
@@ -177,38 +191,29 @@ def equirect_to_views(image: np.ndarray, tables: dict[str, tuple]) -> dict[str, 
     }
 
 
-def main(
-    conf: dict[str, Any], frames: Path, camera_json: Path, inspection_json: Path, out_dir: Path
-) -> Path:
+def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     """Views of every extracted panorama into out_dir/views/<view>/<frame>.png, and
     views.json (each view's camera and cam_from_rig rotation; the rig is the panorama
     camera)."""
     out_dir = Path(out_dir)
     views_json = out_dir / "views.json"
-    inputs = {"frames": frames, "camera": camera_json, "inspection": inspection_json}
-    key = stage_key(NAME, conf, inputs)
-    if is_done(out_dir, NAME, key):
-        return views_json
-    pano = load_camera(camera_json)
+    pano = read_camera(inputs["camera"])
     if pano.model.name != "EQUIRECTANGULAR" or pano.width != 2 * pano.height:
         raise InputError(
-            f"{camera_json}: field 'model' must be a 2:1 EQUIRECTANGULAR camera, got "
+            f"{inputs['camera']}: field 'model' must be a 2:1 EQUIRECTANGULAR camera, got "
             f"{pano.model.name} {pano.width}x{pano.height}"
         )
-    raw = load_inspection(inspection_json).raw
-    resolved = resolve_scheme(
-        conf, raw.get("mount", "axial"), raw.get("probe", {}).get("platform", "none")
-    )
+    inspection = read_inspection(inputs["inspection"])
+    resolved = resolve_scheme(conf, inspection.mount, inspection.platform)
     scheme = nine_views(resolved)
     size = view_size(conf, pano)
     cams = {name: pinhole(size, fov) for name, (_, fov) in scheme.items()}
     maps = remap_tables({n: view_maps(pano, cams[n], rot) for n, (rot, _) in scheme.items()})
-    names = sorted(p.name for p in Path(frames).glob("*.png"))
+    names = frame_names(inputs["frames"])
     shutil.rmtree(out_dir / "views", ignore_errors=True)  # an earlier run's other scheme
     for frame in names:
-        for view, image in equirect_to_views(read_image(Path(frames) / frame), maps).items():
-            (out_dir / "views" / view).mkdir(parents=True, exist_ok=True)
-            write_image(out_dir / "views" / view / frame, image)
+        for view, image in equirect_to_views(read_png(inputs["frames"] / frame), maps).items():
+            write_png(out_dir / "views" / view / frame, image)
     write_json(
         views_json,
         {
@@ -229,5 +234,4 @@ def main(
         },
     )
     log.info("reproject: %d panoramas into %d views each", len(names), len(scheme))
-    mark_done(out_dir, NAME, key, {"views": len(scheme), "frames": len(names)})
     return views_json

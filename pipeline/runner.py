@@ -1,107 +1,56 @@
-"""Method presets and the runner that chains their stages into a run folder.
+"""The runner: one loop that runs a method's steps into a run folder.
 
-Stages never import each other; they hand over files with fixed names, and this module
-calls them in order. `run.json` is written at the start (status "running") and again at
-the end ("complete" or "failed" with the reason), with the full conf, its hash, the hash
-of the observed input, per-stage timings, peak memory and versions. A stage whose conf
-and inputs did not change since it last finished is skipped, so an interrupted run
-resumes where it stopped.
+For each step it resolves the declared inputs (observed files or earlier stages'
+outputs), skips the stage if it finished before with the same key (conf, inputs, code),
+times it and runs the checks that follow it. `run.json` is written at the start (status
+"running") and again at the end ("complete" or "failed" with the reason), with the full
+conf, its hash, the hash of the observed input, per-stage timings, peak memory and
+versions. An interrupted run resumes where it stopped.
 """
 
 from __future__ import annotations
 
-import copy
-import hashlib
+import importlib
 import logging
-import platform
 import resource
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
-from importlib import metadata as importlib_metadata
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
-from . import (
-    dense,
-    fit,
-    frames,
-    fuse,
-    mesh,
-    peer_panorama,
-    reproject,
-    rig_sfm,
-    scale,
-    sfm,
-    stitch,
-    unwrap,
+from formats.errors import InputError
+from formats.files import read_json_object, write_json
+from formats.layout import DATASET, RUN
+from formats.observed import observed_dir, observed_hash, read_camera, read_inspection
+from formats.versions import versions
+from formats.video import check_video
+
+from .methods import METHODS, Method, MinRegistered
+from .stage import (
+    Produced,
+    RunFailed,
+    StageConf,
+    check_module,
+    code_identity,
+    conf_hash,
+    is_done,
+    mark_done,
+    resolve_inputs,
+    stage_key,
+    timed,
+    with_changes,
 )
-from .fileio import InputError, read_json, write_json
-from .observed import load_camera, load_inspection, observed_dir, video_path
-from .stage import conf_hash
-from .stage import timed as stage_timed
 
 log = logging.getLogger(__name__)
 
-METHODS: dict[str, dict[str, Any]] = {
-    "videoscope-unwrap": {
-        "source": "001: SfM-based image unwrapping and stitching (Zhang et al.)",
-        "min_registered_fraction": 0.5,
-        "stages": {
-            "frames": frames.confs["videoscope"],
-            "sfm": sfm.confs["sequential-incremental"],
-            "scale": scale.confs["known-size-local"],
-            "fit": fit.confs["one-diameter"],
-            "unwrap": unwrap.confs["paper"],
-            "stitch": stitch.confs["weighted"],
-            "mesh": mesh.confs["poisson-trimmed"],
-        },
-    },
-}
 
-
-def _panoramic(views: str, source: str) -> dict[str, Any]:
-    return {
-        "source": source,
-        "chain": "panoramic",
-        "min_registered_fraction": 0.5,
-        "stages": {
-            "frames": frames.confs["smooth-360"],
-            "reproject": reproject.confs[views],
-            "sfm": rig_sfm.confs["rig-sequential-incremental"],
-            "scale": scale.confs["known-size"],
-            "fit": fit.confs["one-diameter"],
-            "dense": dense.confs["sgbm"],
-            "fuse": fuse.confs["tsdf"],
-        },
-    }
-
-
-METHODS["videoscope-unwrap"]["chain"] = "videoscope"
-METHODS["panoramic"] = _panoramic(
-    "paper", "000: 360° video → 9 views as a rigid rig → SfM → dense → mesh (Zhang et al.)"
-)
-METHODS["panoramic-side-view"] = _panoramic(
-    "side-view", "000's CCTV-like baseline: one side-looking perspective view only"
-)
-METHODS["panoramic-front-view"] = _panoramic(
-    "front-view", "000's CCTV-like baseline: one view along the pipe only"
-)
-METHODS["pycolmap-panorama"] = {
-    "source": "the peer: pycolmap.panorama (COLMAP's panorama SfM example) on the same frames",
-    "chain": "pycolmap-panorama",
-    "min_registered_fraction": 0.5,
-    "stages": {
-        "frames": frames.confs["smooth-360"],
-        "sfm": peer_panorama.confs["overlapping-sequential-incremental"],
-        "scale": scale.confs["known-size"],
-        "fit": fit.confs["one-diameter"],
-    },
-}
-
-
-class RunFailed(RuntimeError):
-    """The method could not finish; run.json says why and what was written."""
+@dataclass(frozen=True)
+class PlannedStep:
+    name: str
+    module: ModuleType
+    preset: str
+    conf: StageConf
+    checks: tuple[MinRegistered, ...]
 
 
 @dataclass
@@ -112,158 +61,117 @@ class RunResult:
     timings: dict[str, float]
 
 
-def observed_hash(observed: Path) -> str:
-    """Identity of the observed input: the run belongs to these exact files."""
-    h = hashlib.sha256()
-    for name in ("camera.json", "inspection.json", "video.mp4"):
-        path = Path(observed) / name
-        if path.is_file():
-            with open(path, "rb") as f:
-                for block in iter(lambda f=f: f.read(1 << 20), b""):
-                    h.update(block)
-    return h.hexdigest()[:16]
+def stage_module(stage: str) -> ModuleType:
+    """The stage module `pipeline.<stage>` (or a dotted module path of one elsewhere),
+    checked to declare what a stage declares."""
+    name = stage if "." in stage else f"{__package__}.{stage}"
+    return check_module(importlib.import_module(name))
 
 
-def method_conf(method: str, overrides: dict[str, dict[str, Any]] | None = None) -> dict:
-    if method not in METHODS:
-        raise InputError(f"unknown method {method!r} (methods: {', '.join(sorted(METHODS))})")
-    conf = copy.deepcopy(METHODS[method])
-    for stage, values in (overrides or {}).items():
-        if stage not in conf["stages"]:
-            raise InputError(f"method {method}: no stage {stage!r} to override")
-        unknown = set(values) - set(conf["stages"][stage])
-        if unknown:
-            raise InputError(f"method {method}: stage {stage} has no key(s) {sorted(unknown)}")
-        conf["stages"][stage].update(values)
-    return conf
+def method_of(name: str) -> Method:
+    if name not in METHODS:
+        raise InputError(f"unknown method {name!r} (methods: {', '.join(sorted(METHODS))})")
+    return METHODS[name]
 
 
-def versions() -> dict[str, str]:
-    import pycolmap
+def plan(method: str, changes: dict[str, dict[str, Any]] | None = None) -> list[PlannedStep]:
+    """The method's steps with their confs, `changes` (step → key → value) applied and
+    type-checked; each stage's inputs must be made by an earlier step."""
+    steps, made = [], set()
+    for step in method_of(method).steps:
+        module = stage_module(step.stage)
+        if module.NAME in {s.name for s in steps}:
+            raise TypeError(f"method {method}: two steps named {module.NAME}")
+        for key, where in module.INPUTS.items():
+            if isinstance(where, Produced) and not where.optional and where.name not in made:
+                raise TypeError(f"method {method}: {module.NAME}'s input {key} is made by no step")
+        conf = module.confs[step.preset]
+        steps.append(PlannedStep(module.NAME, module, step.preset, conf, step.checks))
+        made |= set(module.OUTPUTS)
+    unknown = sorted(set(changes or {}) - {s.name for s in steps})
+    if unknown:
+        raise InputError(f"method {method}: no stage {unknown[0]!r} to change")
+    return [
+        PlannedStep(
+            s.name,
+            s.module,
+            s.preset,
+            with_changes(s.module, s.conf, changes[s.name], f"method {method}"),
+            s.checks,
+        )
+        if s.name in (changes or {})
+        else s
+        for s in steps
+    ]
 
-    def dist(name):
-        try:
-            return importlib_metadata.version(name)
-        except importlib_metadata.PackageNotFoundError:
-            return "unknown"
 
+def method_record(method: str, steps: list[PlannedStep]) -> dict[str, Any]:
+    """What run.json says of the method: its source, each step and its full conf."""
     return {
-        "borebench": dist("borebench"),
-        "pycolmap": pycolmap.__version__,
-        "open3d": dist("open3d"),
-        "opencv": dist("opencv-python-headless"),
-        "python": platform.python_version(),
+        "source": method_of(method).source,
+        "steps": [
+            {
+                "name": s.name,
+                "stage": s.module.__name__.rpartition(".")[2],
+                "preset": s.preset,
+                "checks": [c.to_json() for c in s.checks],
+            }
+            for s in steps
+        ],
+        "stages": {s.name: s.conf.model_dump(mode="json") for s in steps},
     }
 
 
-@contextmanager
-def stage_timer(
-    out: Path, name: str, timings: dict[str, float], old: dict[str, float], resumed: list[str]
-) -> Iterator[None]:
-    """Time a stage; one skipped as already done keeps the time it took when it ran."""
-    marker = out / f".{name}.done.json"
-    before = marker.stat().st_mtime_ns if marker.is_file() else None
-    with stage_timed(timings, name):
-        yield
-    if before is not None and marker.stat().st_mtime_ns == before and name in old:
-        timings[name] = old[name]
-        resumed.append(name)
+def run_stage(
+    module: ModuleType, conf: StageConf, inputs: dict[str, Path | None], out: Path
+) -> bool:
+    """Run one stage into `out` unless it finished before with the same key; whether it
+    was skipped."""
+    key = stage_key(module.NAME, conf, inputs)
+    if is_done(out, module.NAME, key):
+        log.info("%s: done already", module.NAME)
+        return True
+    result = module.main(conf, inputs, out)
+    if not Path(result).exists():
+        raise RuntimeError(f"stage {module.NAME} returned {result}, which it did not write")
+    mark_done(out, module.NAME, key)
+    return False
 
 
 def peak_rss_bytes() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
-def check_registered(conf: dict[str, Any], out: Path) -> None:
-    info = read_json(out / "sfm.json", "sfm.json")
-    if info.get("registered_fraction", 0.0) < conf["min_registered_fraction"]:
-        raise RunFailed(
-            f"only {len(info.get('registered', []))} of {info['frames']} frames registered "
-            f"(needs {conf['min_registered_fraction']:.0%})"
-        )
-
-
-def videoscope_chain(conf, observed: Path, video: Path, out: Path, timed, timings) -> None:
-    st, inspection = conf["stages"], observed / "inspection.json"
-    with timed(timings, "frames"):
-        frames.main(st["frames"], video, out)
-    with timed(timings, "sfm"):
-        sfm.main(st["sfm"], out / "frames", observed / "camera.json", out, video)
-    check_registered(conf, out)
-    with timed(timings, "scale"):
-        scale.main(st["scale"], out / "sfm" / "model", inspection, out)
-    with timed(timings, "fit"):
-        fit.main(st["fit"], out / "sparse", inspection, out)
-    with timed(timings, "unwrap"):
-        unwrap.main(st["unwrap"], out / "frames", out / "sparse", out / "fit.json", out)
-    with timed(timings, "stitch"):
-        stitch.main(st["stitch"], out / "unwrap", out)
-    with timed(timings, "mesh"):
-        mesh.main(st["mesh"], out / "sparse", out)
-
-
-def _scale_and_fit(conf, observed: Path, out: Path, timed, timings) -> None:
-    st, inspection = conf["stages"], observed / "inspection.json"
-    check_registered(conf, out)
-    with timed(timings, "scale"):
-        scale.main(st["scale"], out / "sfm" / "model", inspection, out)
-    with timed(timings, "fit"):
-        fit.main(st["fit"], out / "sparse", inspection, out)
-
-
-def panoramic_chain(conf, observed: Path, video: Path, out: Path, timed, timings) -> None:
-    st, inspection, camera = conf["stages"], observed / "inspection.json", observed / "camera.json"
-    with timed(timings, "frames"):
-        frames.main(st["frames"], video, out)
-    with timed(timings, "reproject"):
-        reproject.main(st["reproject"], out / "frames", camera, inspection, out)
-    with timed(timings, "sfm"):
-        rig_sfm.main(st["sfm"], out / "views.json", camera, out)
-    _scale_and_fit(conf, observed, out, timed, timings)
-    with timed(timings, "dense"):
-        dense.main(st["dense"], out / "views.json", out / "sparse", inspection, out)
-    with timed(timings, "fuse"):
-        fuse.main(st["fuse"], out / "dense", inspection, out)
-
-
-def peer_chain(conf, observed: Path, video: Path, out: Path, timed, timings) -> None:
-    st = conf["stages"]
-    with timed(timings, "frames"):
-        frames.main(st["frames"], video, out)
-    with timed(timings, "sfm"):
-        peer_panorama.main(st["sfm"], out / "frames", observed / "camera.json", out)
-    _scale_and_fit(conf, observed, out, timed, timings)
-
-
-CHAINS = {
-    "videoscope": videoscope_chain,
-    "panoramic": panoramic_chain,
-    "pycolmap-panorama": peer_chain,
-}
-
-
 def dense_record(out: Path) -> dict[str, Any] | None:
     """Which dense path ran (DESIGN: recorded in run.json), where a method has one."""
     import pycolmap
 
-    mesh_json = out / "mesh.json"
+    mesh_json = out / RUN.mesh_record
     if not (out / "dense").is_dir() or not mesh_json.is_file():
         return None
     return {
-        "path": read_json(mesh_json, "mesh.json").get("path"),
+        "path": read_json_object(mesh_json, "mesh.json").get("path"),
         "pycolmap_has_cuda": pycolmap.has_cuda,
     }
 
 
+def check_observed(source: Path) -> Path:
+    """The observed folder of a dataset or of real footage, its files checked (bad input
+    fails here, in one line, before anything is written)."""
+    observed = observed_dir(source)
+    check_video(observed / DATASET.video)
+    read_camera(observed / DATASET.camera)
+    read_inspection(observed / DATASET.inspection)
+    return observed
+
+
 def reconstruct(
-    source: Path, method: str, out: Path, overrides: dict[str, dict[str, Any]] | None = None
+    source: Path, method: str, out: Path, changes: dict[str, dict[str, Any]] | None = None
 ) -> RunResult:
     """Run `method` on a dataset (or a folder of observed files) into the run folder `out`."""
-    observed = observed_dir(source)
-    video = video_path(observed)
-    load_camera(observed / "camera.json")  # bad input fails here, in one line
-    load_inspection(observed / "inspection.json")
-    conf = method_conf(method, overrides)
+    observed = check_observed(source)
+    steps = plan(method, changes)
+    conf = method_record(method, steps)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     record: dict[str, Any] = {
@@ -271,31 +179,36 @@ def reconstruct(
         "conf": conf,
         "conf_hash": conf_hash(conf),
         "input": {"observed": str(observed.resolve()), "observed_hash": observed_hash(observed)},
-        "versions": versions(),
+        "versions": versions("pycolmap", "open3d", "opencv"),
+        "code": code_identity()["source"],
         "status": "running",
         "timings_s": {},
+        "resumed_stages": [],
     }
-    previous, old = out / "run.json", {}
-    if previous.is_file():
-        old = read_json(previous, "a run.json")
+    old: dict[str, Any] = {}
+    if (out / RUN.run).is_file():
+        old = read_json_object(out / RUN.run, "a run.json")
         if old.get("input", {}).get("observed_hash") != record["input"]["observed_hash"]:
             raise InputError(f"{out}: holds a run of another input; use another run folder")
-    write_json(out / "run.json", record)
-    timings = record["timings_s"]
-    record["resumed_stages"] = []
-    old_timings = old.get("timings_s", {})
-
-    def timed(timings: dict[str, float], name: str):
-        return stage_timer(out, name, timings, old_timings, record["resumed_stages"])
-
+    write_json(out / RUN.run, record)
+    timings, old_timings = record["timings_s"], old.get("timings_s", {})
     try:
-        CHAINS[conf["chain"]](conf, observed, video, out, timed, timings)
+        for step in steps:
+            inputs = resolve_inputs(step.module, observed, out)
+            with timed(timings, step.name):
+                skipped = run_stage(step.module, step.conf, inputs, out)
+            if skipped and step.name in old_timings:
+                # A stage skipped on resume keeps the time it took when it ran.
+                timings[step.name] = old_timings[step.name]
+                record["resumed_stages"].append(step.name)
+            for check in step.checks:
+                check(out)
         record["dense"] = dense_record(out)
         record.update(status="complete", reason=None)
     except (RunFailed, InputError) as exc:
         record.update(status="failed", reason=str(exc))
         log.info("run failed: %s", exc)
-    record["timings_s"]["total"] = sum(v for k, v in timings.items() if k != "total")
+    timings["total"] = sum(v for k, v in timings.items() if k != "total")
     record["peak_rss_bytes"] = peak_rss_bytes()
-    write_json(out / "run.json", record)
-    return RunResult(out, record["status"], record.get("reason"), record["timings_s"])
+    write_json(out / RUN.run, record)
+    return RunResult(out, record["status"], record.get("reason"), timings)

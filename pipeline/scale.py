@@ -12,50 +12,51 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pycolmap
+from pydantic import Field
 
-from .fileio import InputError, write_json
+from formats.errors import InputError
+from formats.files import write_json
+from formats.layout import DATASET, RUN
+from formats.observed import read_inspection
+
+from .colmap_model import camera_centres, model_points, read_model
 from .fitting import Path3, extend_path, free_size_sections, smooth_path
-from .observed import load_inspection
-from .stage import is_done, mark_done, stage_key
+from .stage import Observed, Produced, StageConf
 
 log = logging.getLogger(__name__)
 
 NAME = "scale"
-# entry_sizes: where inspection.json says the pipe changes size (`reduces_to`), the known
-# size is the entry's, so only sections within this many sizes of the path's start count.
-confs: dict[str, dict[str, Any]] = {
-    "known-size": {
-        "slice_sizes": 1.0,
-        "min_points": 30,
-        "local": False,
-        "smooth_sections": 5,
-        "entry_sizes": 2.5,
-    },
-}
-confs["known-size-local"] = {**confs["known-size"], "local": True}
+INPUTS = {"model": Produced(f"{RUN.sfm}/model"), "inspection": Observed(DATASET.inspection)}
+OUTPUTS = (RUN.sparse, "scale.json")
 
 
-def camera_path_points(rec: pycolmap.Reconstruction) -> np.ndarray:
-    """Camera centres in frame order (names sort by video index)."""
-    images = sorted((rec.images[i] for i in rec.reg_image_ids()), key=lambda im: im.name)
-    return np.array([im.projection_center() for im in images])
+class Conf(StageConf):
+    """slice_sizes: length of each free-size section, in pipe sizes; local: follow the
+    scale along the pipe, smoothed over smooth_sections sections; entry_sizes: where
+    inspection.json says the pipe changes size (`reduces_to`), the known size is the
+    entry's, so only sections within this many sizes of the path's start count."""
+
+    slice_sizes: float = Field(1.0, gt=0)
+    min_points: int = Field(30, ge=3)
+    local: bool = False
+    smooth_sections: int = Field(5, ge=1)
+    entry_sizes: float = Field(2.5, gt=0)
 
 
-def model_points(rec: pycolmap.Reconstruction) -> np.ndarray:
-    return np.array([p.xyz for p in rec.points3D.values()]).reshape(-1, 3)
+confs = {"known-size": Conf()}
+confs["known-size-local"] = confs["known-size"].model_copy(update={"local": True})
 
 
 def measure_scale(
-    rec: pycolmap.Reconstruction, section: str, size: float, conf: dict, entry_only: bool = False
+    rec: pycolmap.Reconstruction, section: str, size: float, conf: Conf, entry_only: bool = False
 ) -> dict:
     """Known size over fitted size, from free-size fits of about one size long each
-    (with `entry_only`, those within conf["entry_sizes"] sizes of the path's start)."""
-    pts, centres = model_points(rec), camera_path_points(rec)
-    if len(pts) < conf["min_points"] or len(centres) < 2:
+    (with `entry_only`, those within conf.entry_sizes sizes of the path's start)."""
+    pts, centres = model_points(rec), camera_centres(rec)
+    if len(pts) < conf.min_points or len(centres) < 2:
         raise InputError(f"too few points ({len(pts)}) or cameras ({len(centres)}) to fit")
     # First guess of the size in model units: twice the median point-to-path distance.
     rough = smooth_path(centres, spacing=max(1e-12, np.ptp(centres, 0).max() / 50))
@@ -65,11 +66,11 @@ def measure_scale(
     # Continued past the ends: the wall ahead of the last camera is seen, and fitted too.
     path = extend_path(smooth_path(centres, spacing=guess / 2), before=guess, after=6 * guess)
     sections, fitted = free_size_sections(
-        pts, path, section, guess, conf["slice_sizes"], conf["min_points"]
+        pts, path, section, guess, conf.slice_sizes, conf.min_points
     )
     if sections and entry_only:
         along = path.project(np.array([sec.centre for sec in sections]))
-        near = along <= along.min() + conf["entry_sizes"] * guess
+        near = along <= along.min() + conf.entry_sizes * guess
         sections, fitted = [s for s, k in zip(sections, near, strict=True) if k], fitted[near]
     if not sections:
         raise InputError("no section of the SfM points could be fitted for scale")
@@ -139,18 +140,16 @@ def rescale_along_path(rec: pycolmap.Reconstruction, path: Path3, s_k: np.ndarra
         frame.rig_from_world = pycolmap.Rigid3d(rig_from_world.rotation, -rot @ new_centre)
 
 
-def main(conf: dict[str, Any], model_dir: Path, inspection_json: Path, out_dir: Path) -> Path:
+def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     out_dir = Path(out_dir)
-    sparse = out_dir / "sparse"
-    key = stage_key(NAME, conf, {"model": model_dir, "inspection": inspection_json})
-    if is_done(out_dir, NAME, key):
-        return sparse
-    inspection = load_inspection(inspection_json)
-    rec = pycolmap.Reconstruction(str(model_dir))
-    changes_size = bool(inspection.raw.get("reduces_to"))
-    info = measure_scale(rec, inspection.section, inspection.size, conf, entry_only=changes_size)
-    if conf["local"] and info["sections"] >= 3:
-        s_k, k = local_scales(info, conf["smooth_sections"])
+    sparse = out_dir / RUN.sparse
+    inspection = read_inspection(inputs["inspection"])
+    rec = read_model(inputs["model"])
+    info = measure_scale(
+        rec, inspection.section, inspection.size, conf, entry_only=inspection.changes_size
+    )
+    if conf.local and info["sections"] >= 3:
+        s_k, k = local_scales(info, conf.smooth_sections)
         path = Path3(
             np.array(info["path_points_model_units"]),
             Path3.through(np.array(info["path_points_model_units"])).s,
@@ -168,5 +167,4 @@ def main(conf: dict[str, Any], model_dir: Path, inspection_json: Path, out_dir: 
         info["sections"],
         100 * info["spread"],
     )
-    mark_done(out_dir, NAME, key, {"scale": info["scale"]})
     return sparse

@@ -21,38 +21,49 @@ import logging
 from collections import deque
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
+from typing import Literal
 
 import numpy as np
+from pydantic import Field
 
-from .fileio import read_image, read_json, write_image, write_json
-from .stage import is_done, mark_done, stage_key
+from formats.files import read_json_object, write_json
+from formats.grid import SThetaGrid
+from formats.images import read_png, write_png
+from formats.layout import RUN
+
+from .stage import Produced, StageConf
 
 log = logging.getLogger(__name__)
 
 NAME = "stitch"
-confs: dict[str, dict[str, Any]] = {
-    # extent "traversed": from the first camera to the last, as 001's panoramas span the
-    # inserted length; "seen": everything any strip reached, ahead of the last camera too.
-    # align: "scale", "pairs" or "none"; search in mm; gaps: strip i is matched with
-    # i + gap (far gaps measure the scale, near ones see the same wall alike); prior: the
-    # weight tying each strip to its SfM placement ("pairs" only); window: the scale error
-    # is measured locally over this length of pipe (0: one for the whole panorama);
-    # min_pairs: fewer matched pairs leave the SfM placement alone.
-    "weighted": {
-        "exposure_compensation": True,
-        "min_weight": 0.02,
-        "extent": "traversed",
-        "align": "scale",
-        "align_search_mm": 2.0,
-        "align_gaps": [1, 2, 4, 8],
-        "align_window_mm": 60.0,
-        "align_min_pairs": 100,
-        "align_prior": 0.05,
-    },
-}
-confs["weighted-sfm-only"] = {**confs["weighted"], "align": "none"}
-confs["weighted-pairs"] = {**confs["weighted"], "align": "pairs"}
+INPUTS = {"strips": Produced("unwrap"), "unwrap": Produced("unwrap.json")}
+OUTPUTS = (RUN.panorama, RUN.panorama_grid)
+
+
+class Conf(StageConf):
+    """extent "traversed": from the first camera to the last, as 001's panoramas span the
+    inserted length; "seen": everything any strip reached, ahead of the last camera too.
+    align: "scale", "pairs" or "none" (see the module doc); align_search_mm: the search;
+    align_gaps: strip i is matched with i + gap (far gaps measure the scale, near ones see
+    the same wall alike); align_prior: the weight tying each strip to its SfM placement
+    ("pairs" only); align_window_mm: the scale error is measured locally over this length
+    of pipe (0: one for the whole panorama); align_min_pairs: fewer matched pairs leave the
+    SfM placement alone."""
+
+    exposure_compensation: bool = True
+    min_weight: float = Field(0.02, ge=0)
+    extent: Literal["traversed", "seen"] = "traversed"
+    align: Literal["scale", "pairs", "none"] = "scale"
+    align_search_mm: float = Field(2.0, gt=0)
+    align_gaps: tuple[int, ...] = (1, 2, 4, 8)
+    align_window_mm: float = Field(60.0, ge=0)
+    align_min_pairs: int = Field(100, ge=0)
+    align_prior: float = Field(0.05, gt=0)
+
+
+confs = {"weighted": Conf()}
+confs["weighted-sfm-only"] = confs["weighted"].model_copy(update={"align": "none"})
+confs["weighted-pairs"] = confs["weighted"].model_copy(update={"align": "pairs"})
 
 SRGB_GAMMA = 2.2  # blending and exposure ratios work on (approximately) linear intensities
 TO_LINEAR = ((np.arange(256, dtype=np.float32) / 255.0) ** SRGB_GAMMA).astype(np.float32)
@@ -243,15 +254,15 @@ def chain_gains(pair_gains: list[float]) -> np.ndarray:
 def scan_strips(
     strips: Iterable[tuple[int, np.ndarray, np.ndarray]],
     px_per_m: float,
-    conf: dict[str, Any],
+    conf: Conf,
     align: bool,
 ) -> tuple[list[float], np.ndarray, np.ndarray]:
     """One pass over the strips, given as (row0, luminance, alpha), holding only the last
     few: the exposure gains between neighbours, the neighbour matches (rows i, j, row
     separation, d_row, d_col, score) when `align`, and each strip's row0."""
     sigma = 2e-3 * px_per_m
-    search = max(3, int(round(conf["align_search_mm"] * 1e-3 * px_per_m)))
-    gaps = conf["align_gaps"] if align else []
+    search = max(3, int(round(conf.align_search_mm * 1e-3 * px_per_m)))
+    gaps = conf.align_gaps if align else []
     recent: deque = deque(maxlen=max(gaps, default=0) + 1)  # (index, row0, lum, alpha, norm)
     gains, pairs, rows = [], [], []
     for i, (row0, lum, alpha) in enumerate(strips):
@@ -270,7 +281,7 @@ def scan_strips(
     return gains, np.array(pairs, float).reshape(-1, 6), np.array(rows, float)
 
 
-def align_strips(loaded: list, px_per_m: float, conf: dict[str, Any]) -> tuple[np.ndarray, dict]:
+def align_strips(loaded: list, px_per_m: float, conf: Conf) -> tuple[np.ndarray, dict]:
     """Shifts (rows, columns) of each strip, given as (row0, luminance, alpha), that make
     neighbouring strips agree."""
     _, pairs, rows = scan_strips(loaded, px_per_m, conf, align=True)
@@ -278,14 +289,14 @@ def align_strips(loaded: list, px_per_m: float, conf: dict[str, Any]) -> tuple[n
 
 
 def offsets_from_pairs(
-    pairs: np.ndarray, rows: np.ndarray, px_per_m: float, conf: dict[str, Any]
+    pairs: np.ndarray, rows: np.ndarray, px_per_m: float, conf: Conf
 ) -> tuple[np.ndarray, dict]:
     """Each strip's (rows, columns) shift from the neighbour matches (see module doc)."""
     n = len(rows)
-    if conf["align"] == "pairs":
+    if conf.align == "pairs":
         found = [(int(i), int(j), dr, dc, sc) for i, j, _, dr, dc, sc in pairs]
-        return solve_offsets(found, n, conf["align_prior"]), {"pairs": len(pairs)}
-    if len(pairs) < conf["align_min_pairs"]:
+        return solve_offsets(found, n, conf.align_prior), {"pairs": len(pairs)}
+    if len(pairs) < conf.align_min_pairs:
         # Too few to tell a scale error from matching noise (the tiny preset's 14 pairs
         # "found" +1.6 %).
         log.info("stitch: only %d strip pairs matched, placement left to SfM", len(pairs))
@@ -293,10 +304,10 @@ def offsets_from_pairs(
     sep, w = pairs[:, 2], np.maximum(pairs[:, 5], 0.0)
     b_row, c_row, keep = fit_drift(sep, pairs[:, 3], w)
     info = {"pairs": len(pairs), "s_scale_correction": b_row, "pair_bias_px": c_row}
-    if conf["align_window_mm"]:
+    if conf.align_window_mm:
         # The scale error varies along the pipe (local scale from noisy section fits).
         mid = rows[pairs[:, 0].astype(int)] + 0.5 * sep
-        window = conf["align_window_mm"] * 1e-3 * px_per_m
+        window = conf.align_window_mm * 1e-3 * px_per_m
         k = keep & (sep > 0)
         slope = drift_profile(mid[k], sep[k], pairs[k, 3] - c_row, w[k], rows, window)
         if np.isfinite(slope).any():
@@ -306,29 +317,26 @@ def offsets_from_pairs(
     return np.c_[b_row * (rows - np.median(rows)), np.zeros(n)], info
 
 
-def main(conf: dict[str, Any], strips_dir: Path, out_dir: Path) -> Path:
+def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     out_dir = Path(out_dir)
-    pano_path = out_dir / "panorama.png"
-    unwrap_json = Path(strips_dir).parent / "unwrap.json"
-    key = stage_key(NAME, conf, {"strips": strips_dir, "unwrap": unwrap_json})
-    if is_done(out_dir, NAME, key):
-        return pano_path
-    info = read_json(unwrap_json, "unwrap.json written by the unwrap stage")
+    pano_path = out_dir / RUN.panorama
+    strips_dir = inputs["strips"]
+    info = read_json_object(inputs["unwrap"], "unwrap.json written by the unwrap stage")
     strips = info["strips"]
     height = int(np.ceil(info["length_m"] * info["px_per_m"]))
     blender = Blender(height, info["width_px"])
 
     def read(rec: dict) -> np.ndarray:
-        return read_image(Path(strips_dir) / rec["name"])
+        return read_png(strips_dir / rec["name"])
 
     # Two passes over the files, so that memory holds a few strips, not all of them
     # (6.8 GB for the 1.83 m box-oil preset when it held all): gains and matches, then
     # blending with them.
-    align = conf["align"] != "none" and len(strips) > 1
+    align = conf.align != "none" and len(strips) > 1
     lums = ((rec["row0"], luminance(rgba), rgba[..., 3]) for rec in strips for rgba in [read(rec)])
     pair_gains, pairs, rows = scan_strips(lums, info["px_per_m"], conf, align)
     gains = np.ones(len(strips))
-    if conf["exposure_compensation"] and len(strips) > 1:
+    if conf.exposure_compensation and len(strips) > 1:
         gains = chain_gains(pair_gains)
     offsets, alignment = np.zeros((len(strips), 2)), {}
     if align:
@@ -340,8 +348,8 @@ def main(conf: dict[str, Any], strips_dir: Path, out_dir: Path) -> Path:
             rgba = rgba[max(0, -row0) : height - row0]
             row0 = max(row0, 0)
         blender.add(row0, np.roll(rgba, int(round(dc)), axis=1), float(g))
-    pano, covered = blender.result(conf["min_weight"])
-    if conf["extent"] == "traversed" and strips:
+    pano, covered = blender.result(conf.min_weight)
+    if conf.extent == "traversed" and strips:
         # Camera rows, moved with their strips by the alignment.
         cam_rows = np.array([rec["s_camera_m"] for rec in strips]) * info["px_per_m"]
         cam_rows += offsets[:, 0]
@@ -351,26 +359,18 @@ def main(conf: dict[str, Any], strips_dir: Path, out_dir: Path) -> Path:
     rows = np.flatnonzero(covered.any(axis=1))
     r0, r1 = (int(rows[0]), int(rows[-1]) + 1) if len(rows) else (0, 0)
     rgba = np.dstack([pano[r0:r1], (covered[r0:r1] * 255).astype(np.uint8)])
-    write_image(pano_path, rgba)
+    write_png(pano_path, rgba)
     px = info["px_per_m"]
+    grid = SThetaGrid(px, r0 / px, info["perimeter_m"], info["width_px"], r1 - r0, info["section"])
     write_json(
-        out_dir / "panorama.json",
-        {
-            "coords": "s-theta",
-            "px_per_m": px,
-            "s_start_m": r0 / px,
-            "perimeter_m": info["perimeter_m"],
-            "width_px": info["width_px"],
-            "height_px": r1 - r0,
-            "section": info["section"],
-            "coverage": "alpha channel: 255 where any frame contributed",
-            "origin": "s from the start of the fitted pipe; θ = 0 toward the first frame's "
-            "image top",
-            "exposure_gains": gains.tolist(),
-            "alignment": {"mode": conf["align"], **alignment},
-            "alignment_offsets_px": offsets.tolist(),
-        },
+        out_dir / RUN.panorama_grid,
+        grid.to_json(
+            coverage="alpha channel: 255 where any frame contributed",
+            origin="s from the start of the fitted pipe; θ = 0 toward the first frame's image top",
+            exposure_gains=gains.tolist(),
+            alignment={"mode": conf.align, **alignment},
+            alignment_offsets_px=offsets.tolist(),
+        ),
     )
     log.info("stitch: %d strips into %d x %d px", len(strips), info["width_px"], r1 - r0)
-    mark_done(out_dir, NAME, key)
     return pano_path

@@ -16,33 +16,51 @@ from __future__ import annotations
 
 import logging
 import math
+import shutil
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Literal
 
 import cv2
 import numpy as np
 import pycolmap
+from pydantic import Field
 
-from .fileio import read_image, read_json, write_image, write_json
+from formats.files import read_json_object, write_json
+from formats.images import read_png, write_png
+from formats.layout import RUN
+
+from .colmap_model import read_model, registered_images
 from .pipe_model import PipeModel
-from .stage import is_done, mark_done, stage_key
+from .stage import Produced, StageConf
 
 log = logging.getLogger(__name__)
 
 NAME = "unwrap"
-confs: dict[str, dict[str, Any]] = {
-    # ahead/near in pipe sizes; px_per_mm of the strips and panorama; grid_step: the
-    # projection is computed every grid_step pixels and interpolated (it is smooth).
-    "paper": {
-        "ahead_sizes": 6.0,
-        "near_sizes": 0.0,
-        "px_per_mm": 10.0,
-        "grid_step": 4,
-        "weight": "strip",
-        "weight_peak": 0.5,
-    },
+INPUTS = {
+    "images": Produced(f"{RUN.sfm}/images"),
+    "mask": Produced(RUN.frames_mask, optional=True),
+    "sparse": Produced(RUN.sparse),
+    "fit": Produced(RUN.fit),
 }
+OUTPUTS = ("unwrap", "unwrap.json")
+
+
+class Conf(StageConf):
+    """ahead_sizes / near_sizes: where a strip ends and starts, in pipe sizes from the
+    camera's cross-section; px_per_mm of the strips and panorama; grid_step: the
+    projection is computed every grid_step pixels and interpolated (it is smooth);
+    weight / weight_peak: see the module doc."""
+
+    ahead_sizes: float = Field(6.0, gt=0)
+    near_sizes: float = 0.0
+    px_per_mm: float = Field(10.0, gt=0)
+    grid_step: int = Field(4, ge=1)
+    weight: Literal["strip", "image"] = "strip"
+    weight_peak: float = Field(0.5, gt=0, lt=1)
+
+
+confs = {"paper": Conf()}
 
 
 def image_weight(camera: pycolmap.Camera, mask: np.ndarray | None, radial: bool = True):
@@ -127,48 +145,37 @@ def unwrap_frame(rgba: np.ndarray, map_x: np.ndarray, map_y: np.ndarray) -> np.n
     )
 
 
-def main(
-    conf: dict[str, Any],
-    frames: Path,
-    sparse: Path,
-    fit_json: Path,
-    out_dir: Path,
-) -> Path:
+def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     out_dir = Path(out_dir)
     strips_dir = out_dir / "unwrap"
-    key = stage_key(NAME, conf, {"frames": frames, "sparse": sparse, "fit": fit_json})
-    if is_done(out_dir, NAME, key):
-        return strips_dir
-    fit = read_json(fit_json, "a fit.json written by the fit stage")
+    fit = read_json_object(inputs["fit"], "a fit.json written by the fit stage")
     model = PipeModel.from_json(fit["centreline"])
-    rec = pycolmap.Reconstruction(str(sparse))
+    rec = read_model(inputs["sparse"])
     camera = next(iter(rec.cameras.values()))
-    mask_path = Path(frames).parent / "frames_mask.png"
-    mask = read_image(mask_path) if mask_path.exists() else None
-    weight = image_weight(camera, mask, radial=conf["weight"] == "image")
-    px = conf["px_per_mm"] * 1e3
+    mask = read_png(inputs["mask"]) if inputs["mask"] is not None else None
+    weight = image_weight(camera, mask, radial=conf.weight == "image")
+    px = conf.px_per_mm * 1e3
     size = 2 * model.radius if model.section == "round" else max(model.width, model.height)
     width_px = int(round(model.perimeter * px))
-    strips_dir.mkdir(parents=True, exist_ok=True)
-    for old in strips_dir.glob("*.png"):
-        old.unlink()
+    shutil.rmtree(strips_dir, ignore_errors=True)
+    strips_dir.mkdir(parents=True)
     records = []
-    for im in sorted((rec.images[i] for i in rec.reg_image_ids()), key=lambda im: im.name):
-        image = read_image(Path(frames) / im.name)[..., :3]
+    for im in registered_images(rec):
+        image = read_png(inputs["images"] / im.name)[..., :3]
         s_cam = float(model.project(im.projection_center()[None])[0])
-        rows = strip_rows(s_cam, conf["near_sizes"] * size, conf["ahead_sizes"] * size, px)
+        rows = strip_rows(s_cam, conf.near_sizes * size, conf.ahead_sizes * size, px)
         rows = (max(rows[0], 0), min(rows[1], int(model.length * px)))
         if rows[1] <= rows[0]:
             continue
         cfw = im.cam_from_world().matrix()
-        mx, my = unwrap_maps(model, camera, cfw, rows, width_px, px, conf["grid_step"])
+        mx, my = unwrap_maps(model, camera, cfw, rows, width_px, px, conf.grid_step)
         strip = unwrap_frame(with_weight(image, weight), mx, my)
-        if conf["weight"] == "strip":
-            tent = np.round(strip_weight(len(strip), conf["weight_peak"]) * 255).astype(np.uint16)
+        if conf.weight == "strip":
+            tent = np.round(strip_weight(len(strip), conf.weight_peak) * 255).astype(np.uint16)
             strip[..., 3] = (strip[..., 3].astype(np.uint16) * tent[:, None] // 255).astype(
                 np.uint8
             )
-        write_image(strips_dir / im.name, strip)
+        write_png(strips_dir / im.name, strip)
         records.append({"name": im.name, "s_camera_m": s_cam, "row0": rows[0]})
     write_json(
         out_dir / "unwrap.json",
@@ -182,5 +189,4 @@ def main(
         },
     )
     log.info("unwrap: %d strips %d px around at %.3g px/mm", len(records), width_px, px / 1e3)
-    mark_done(out_dir, NAME, key, {"strips": len(records)})
     return strips_dir

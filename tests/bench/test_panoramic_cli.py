@@ -25,7 +25,6 @@ GEOMETRY = {
     "geometry.deviation_min",
     "geometry.deviation_sigma",
     "geometry.completeness_mean",
-    "geometry.completeness",
     "geometry.precision",
     "geometry.recall",
     "geometry.fscore",
@@ -130,8 +129,8 @@ def test_too_little_registered_fails_with_the_reason(panoramic_run, tmp_path):
 
 
 def test_fusion_with_no_depth_is_an_error(tmp_path):
+    from formats.errors import InputError
     from pipeline import fuse
-    from pipeline.fileio import InputError
 
     dense = tmp_path / "dense"
     dense.mkdir()
@@ -147,4 +146,4 @@ def test_fusion_with_no_depth_is_an_error(tmp_path):
     insp = tmp_path / "inspection.json"
     insp.write_text(json.dumps({"section": "round", "diameter_m": 0.3, "frame_rate_hz": 2}))
     with pytest.raises(InputError, match="no depth map holds any depth"):
-        fuse.main(fuse.confs["tsdf"], dense, insp, tmp_path)
+        fuse.main(fuse.confs["tsdf"], {"dense": dense, "inspection": insp}, tmp_path)

@@ -89,13 +89,14 @@ def test_equirect_projection_is_pycolmaps_in_front_of_the_camera():
 def test_stage_writes_nine_views_per_panorama_and_refuses_other_cameras(tmp_path):
     import json
 
+    from formats.errors import InputError
+    from formats.images import write_png
+    from formats.names import frame_name
     from pipeline import reproject
-    from pipeline.fileio import InputError, write_image
 
     frames = tmp_path / "frames"
-    frames.mkdir()
     for k in range(2):
-        write_image(frames / f"{k:06d}.png", np.full((64, 128, 3), 40 * k, np.uint8))
+        write_png(frames / frame_name(k), np.full((64, 128, 3), 40 * k, np.uint8))
     cam = tmp_path / "camera.json"
     cam.write_text(
         json.dumps({"model": "EQUIRECTANGULAR", "width": 128, "height": 64, "params": [128, 64]})
@@ -112,8 +113,9 @@ def test_stage_writes_nine_views_per_panorama_and_refuses_other_cameras(tmp_path
             }
         )
     )
-    conf = {**confs["paper"], "size": 32}
-    out = reproject.main(conf, frames, cam, insp, tmp_path / "run")
+    conf = confs["paper"].model_copy(update={"size": 32})
+    inputs = {"frames": frames, "camera": cam, "inspection": insp}
+    out = reproject.main(conf, inputs, tmp_path / "run")
     info = json.loads(out.read_text())
     assert len(info["views"]) == 9 and info["frames"] == ["000000.png", "000001.png"]
     for name in info["views"]:
@@ -133,4 +135,4 @@ def test_stage_writes_nine_views_per_panorama_and_refuses_other_cameras(tmp_path
         )
     )
     with pytest.raises(InputError, match="2:1 EQUIRECTANGULAR"):
-        reproject.main(conf, frames, fisheye, insp, tmp_path / "run2")
+        reproject.main(conf, {**inputs, "camera": fisheye}, tmp_path / "run2")

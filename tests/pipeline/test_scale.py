@@ -9,9 +9,9 @@ import pycolmap
 import pytest
 
 from pipeline.fitting import Path3
-from pipeline.scale import local_scales, measure_scale, rescale_along_path
+from pipeline.scale import Conf, local_scales, measure_scale, rescale_along_path
 
-CONF = {"slice_sizes": 1.0, "min_points": 30, "smooth_sections": 3}
+CONF = Conf(slice_sizes=1.0, min_points=30, smooth_sections=3)
 
 
 def drifted_model(drift: float):
@@ -59,7 +59,7 @@ def test_local_scale_undoes_a_drift():
     rec, wall, cams = drifted_model(0.2)  # 20 % larger at the far end
     info = measure_scale(rec, "round", 0.015, CONF)
     assert info["spread"] > 0.03
-    s_k, k = local_scales(info, CONF["smooth_sections"])
+    s_k, k = local_scales(info, CONF.smooth_sections)
     assert k[0] > 1.1 * k[-1]  # it sees the drift
     rescale_along_path(rec, Path3.through(np.array(info["path_points_model_units"])), s_k, k)
     est = centres(rec)

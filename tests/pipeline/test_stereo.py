@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.dense import partners, stereo_jobs, view_pose
+from pipeline.dense import Conf, partners, stereo_jobs, view_pose
 from pipeline.stereo import (
     pair_depth,
     rect_extrinsic,
@@ -125,7 +125,7 @@ def test_stereo_jobs_take_the_views_across_the_baseline():
         0,
         -1,
     ] == pytest.approx(1)
-    conf = {"baseline_sizes": 0.08, "max_baseline_sizes": 0.25, "min_angle_deg": 60.0}
+    conf = Conf(baseline_sizes=0.08, max_baseline_sizes=0.25, min_angle_deg=60.0)
     jobs = stereo_jobs(poses, views, conf, 1.0)
     assert {v for _, _, v in jobs} == {"front"}  # the down view looks along the motion
     assert len(jobs) == 3

@@ -111,12 +111,9 @@ def test_fit_drift_recovers_scale_and_bias_despite_outliers():
 def test_scale_alignment_undoes_a_stretched_placement(wall_texture):
     # Strips placed 0.5 % too far apart along s: each one's true start is row0 / 1.005.
     loaded = [(r0, _texture_strip(wall_texture, 0, 250, r0 / 1.005)) for r0 in range(0, 420, 20)]
-    conf = {
-        **confs["weighted"],
-        "align_search_mm": 0.6,
-        "align_window_mm": 0.0,
-        "align_min_pairs": 10,
-    }
+    conf = confs["weighted"].model_copy(
+        update={"align_search_mm": 0.6, "align_window_mm": 0.0, "align_min_pairs": 10}
+    )
     strips = [(r0, luminance(rgba), rgba[..., 3]) for r0, rgba in loaded]
     offsets, info = align_strips(strips, px_per_m=10_000.0, conf=conf)
     assert info["s_scale_correction"] == pytest.approx(-0.005, rel=0.2)

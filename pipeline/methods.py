@@ -1,0 +1,98 @@
+"""The methods: each an ordered list of stage presets, with checks after some of them.
+
+A step names a stage module of this package and one of its presets (`confs`); its name
+in the method (timings, `--set`) is the stage's NAME. Adding a method is one entry here
+(plus its new stage modules).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from formats.files import read_json_object
+from formats.layout import RUN
+
+from .stage import RunFailed
+
+
+@dataclass(frozen=True)
+class MinRegistered:
+    """After SfM: at least this fraction of the frames must be registered."""
+
+    fraction: float
+
+    def __call__(self, out) -> None:
+        info = read_json_object(out / RUN.sfm_record, "the SfM stage's sfm.json")
+        if info.get("registered_fraction", 0.0) < self.fraction:
+            raise RunFailed(
+                f"only {len(info.get('registered', []))} of {info['frames']} frames registered "
+                f"(needs {self.fraction:.0%})"
+            )
+
+    def to_json(self) -> dict:
+        return {"check": "min_registered_fraction", "fraction": self.fraction}
+
+
+@dataclass(frozen=True)
+class Step:
+    stage: str  # a module of pipeline/, or the dotted path of a stage module elsewhere
+    preset: str  # a key of that module's `confs`
+    checks: tuple[MinRegistered, ...] = ()
+
+
+@dataclass(frozen=True)
+class Method:
+    source: str
+    steps: tuple[Step, ...]
+
+
+REGISTERED = (MinRegistered(0.5),)
+SCALE_AND_FIT = (Step("scale", "known-size"), Step("fit", "one-diameter"))
+
+
+def panoramic(views: str, source: str) -> Method:
+    """000's chain with a choice of perspective views."""
+    return Method(
+        source,
+        (
+            Step("frames", "smooth-360"),
+            Step("reproject", views),
+            Step("rig_sfm", "rig-sequential-incremental", REGISTERED),
+            *SCALE_AND_FIT,
+            Step("dense", "sgbm"),
+            Step("fuse", "tsdf"),
+        ),
+    )
+
+
+METHODS: dict[str, Method] = {
+    "videoscope-unwrap": Method(
+        "001: SfM-based image unwrapping and stitching (Zhang et al.)",
+        (
+            Step("frames", "videoscope"),
+            Step("sfm", "sequential-incremental", REGISTERED),
+            Step("scale", "known-size-local"),
+            Step("fit", "one-diameter"),
+            Step("unwrap", "paper"),
+            Step("stitch", "weighted"),
+            Step("mesh", "poisson-trimmed"),
+        ),
+    ),
+    "panoramic": panoramic(
+        "paper", "000: 360° video → 9 views as a rigid rig → SfM → dense → mesh (Zhang et al.)"
+    ),
+    "panoramic-side-view": panoramic(
+        "side-view", "000's CCTV-like baseline: one side-looking perspective view only"
+    ),
+    "panoramic-front-view": panoramic(
+        "front-view", "000's CCTV-like baseline: one view along the pipe only"
+    ),
+    "pycolmap-panorama": Method(
+        "the peer: pycolmap.panorama (COLMAP's panorama SfM example) on the same frames",
+        (
+            Step("frames", "smooth-360"),
+            Step("peer_panorama", "overlapping-sequential-incremental", REGISTERED),
+            *SCALE_AND_FIT,
+        ),
+    ),
+}

@@ -1,0 +1,171 @@
+"""Methods as data: the runner's one loop, plans checked before anything runs, typed
+stage confs, resume keys that follow the code, and a method added by one entry."""
+
+from __future__ import annotations
+
+import json
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from formats.errors import InputError
+from pipeline import methods, runner, stage
+from pipeline.methods import METHODS, Method, Step
+
+# A new stage module, as a user would write one: it declares its inputs and outputs and
+# reads only what the runner hands it.
+EXAMPLE_STAGE = '''
+"""Stage: the mean brightness of every extracted frame."""
+
+from pathlib import Path
+
+import numpy as np
+from pydantic import Field
+
+from formats.files import write_json
+from formats.images import read_png
+from formats.names import frame_names
+from pipeline.stage import Produced, StageConf
+
+NAME = "brightness"
+INPUTS = {"frames": Produced("frames")}
+OUTPUTS = ("brightness.json",)
+
+
+class Conf(StageConf):
+    channel: int = Field(1, ge=0, le=2)
+
+
+confs = {"green": Conf()}
+
+
+def main(conf, inputs, out_dir):
+    means = {
+        n: float(np.mean(read_png(inputs["frames"] / n)[..., conf.channel]))
+        for n in frame_names(inputs["frames"])
+    }
+    write_json(Path(out_dir) / OUTPUTS[0], means)
+    return Path(out_dir) / OUTPUTS[0]
+'''
+
+
+@pytest.fixture
+def example_method(tmp_path, monkeypatch):
+    """One entry in METHODS and one new stage module: all a new method needs."""
+    package = tmp_path / "borebench_example"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "brightness.py").write_text(textwrap.dedent(EXAMPLE_STAGE))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setitem(
+        METHODS,
+        "example",
+        Method(
+            "a test: frames and their brightness",
+            (Step("frames", "videoscope"), Step("borebench_example.brightness", "green")),
+        ),
+    )
+    return "example"
+
+
+def test_a_method_is_one_entry_and_its_new_stage_module(tiny_dataset, tmp_path, example_method):
+    result = runner.reconstruct(tiny_dataset, example_method, tmp_path / "run")
+    assert result.status == "complete", result.reason
+    means = json.loads((tmp_path / "run" / "brightness.json").read_text())
+    assert len(means) == 20 and all(0 < v < 255 for v in means.values())
+    record = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert [s["name"] for s in record["conf"]["steps"]] == ["frames", "brightness"]
+    assert record["conf"]["stages"]["brightness"] == {"channel": 1}
+    assert set(record["timings_s"]) == {"frames", "brightness", "total"}
+    again = runner.reconstruct(tiny_dataset, example_method, tmp_path / "run")
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["resumed_stages"] == [
+        "frames",
+        "brightness",
+    ]
+    assert again.status == "complete"
+
+
+def test_every_shipped_method_plans_its_inputs_from_earlier_steps():
+    for name in METHODS:
+        steps = runner.plan(name)
+        made: set[str] = set()
+        for s in steps:
+            for where in s.module.INPUTS.values():
+                if isinstance(where, stage.Produced) and not where.optional:
+                    assert where.name in made, (name, s.name, where.name)
+            made |= set(s.module.OUTPUTS)
+
+
+def test_a_method_whose_stage_input_no_step_makes_is_refused(monkeypatch):
+    monkeypatch.setitem(
+        METHODS, "broken", Method("unwraps without SfM", (Step("unwrap", "paper"),))
+    )
+    with pytest.raises(TypeError, match="unwrap's input images is made by no step"):
+        runner.plan("broken")
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"sfm": {"overlap": "ten"}}, "sfm.overlap: Input should be a valid integer"),
+        ({"sfm": {"mapper": "magic"}}, "sfm.mapper: Input should be 'incremental' or 'global'"),
+        ({"sfm": {"overlapp": 3}}, "stage sfm has no key 'overlapp'"),
+        ({"dense": {"block": 3}}, "no stage 'dense' to change"),
+        ({"frames": {"blur_ratio": 2}}, "frames.blur_ratio: Input should be less than or equal"),
+    ],
+)
+def test_changes_to_a_stage_conf_are_type_checked_in_one_line(changes, message):
+    with pytest.raises(InputError) as err:
+        runner.plan("videoscope-unwrap", changes)
+    assert message in str(err.value) and "\n" not in str(err.value)
+    assert str(err.value).startswith("method videoscope-unwrap: ")
+
+
+def test_a_valid_change_reaches_the_step_and_the_others_keep_their_preset():
+    steps = {s.name: s for s in runner.plan("videoscope-unwrap", {"frames": {"per_second": 10}})}
+    assert steps["frames"].conf.per_second == 10.0
+    assert steps["sfm"].conf == steps["sfm"].module.confs["sequential-incremental"]
+
+
+def test_resume_keys_follow_the_code_the_conf_and_the_inputs(tmp_path, monkeypatch):
+    from pipeline import frames
+
+    video = tmp_path / "video.mp4"
+    video.write_bytes(b"x")
+    conf = frames.confs["videoscope"]
+    key = stage.stage_key("frames", conf, {"video": video})
+    assert key == stage.stage_key("frames", conf, {"video": video})
+    other_conf = conf.model_copy(update={"per_second": 5.0})
+    assert stage.stage_key("frames", other_conf, {"video": video}) != key
+    video.write_bytes(b"xy")  # another input
+    changed_input = stage.stage_key("frames", conf, {"video": video})
+    assert changed_input != key
+    # An edited stage (another source hash of the pipeline) is a different key: it reruns.
+    real = stage.code_identity()
+    monkeypatch.setattr(stage, "code_identity", lambda: {**real, "source": "edited"})
+    assert stage.stage_key("frames", conf, {"video": video}) != changed_input
+
+
+def test_the_source_hash_covers_every_pipeline_and_formats_module(tmp_path, monkeypatch):
+    from formats import versions
+
+    root = tmp_path / "tree"
+    for package in ("pipeline", "formats"):
+        (root / package).mkdir(parents=True)
+        (root / package / "a.py").write_text("x = 1\n")
+    monkeypatch.setattr(versions, "ROOT", root)
+    versions.source_hash.cache_clear()
+    before = versions.source_hash("pipeline")
+    (root / "formats" / "a.py").write_text("x = 2\n")
+    versions.source_hash.cache_clear()
+    assert versions.source_hash("pipeline") != before
+    versions.source_hash.cache_clear()
+
+
+def test_the_registered_fraction_check_fails_the_run_with_its_reason(tmp_path):
+    (tmp_path / "sfm.json").write_text(
+        json.dumps({"frames": 20, "registered": ["000000.png"], "registered_fraction": 0.05})
+    )
+    with pytest.raises(stage.RunFailed, match="only 1 of 20 frames registered"):
+        methods.MinRegistered(0.5)(Path(tmp_path))
