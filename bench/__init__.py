@@ -1,3 +1,3 @@
 """Scoring, sweeps and the command line."""
 
-import pipeline  # noqa: F401  (loads OpenCV before pycolmap; see pipeline/__init__.py)
+import formats  # noqa: F401  (loads OpenCV before pycolmap; see formats/__init__.py)

@@ -20,6 +20,10 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
+from formats.errors import BoreBenchError, InputError
+
+from . import catalogue
+
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
@@ -38,16 +42,8 @@ def _startup() -> None:
     die_with_parent()
 
 
-def _known_errors() -> tuple[type[BaseException], ...]:
-    """Errors a user can cause and fix: shown as one line, exit code 1."""
-    from pipeline.fileio import InputError
-    from sim.render import DatasetExistsError
-    from sim.spec import SpecError
-    from sim.variant import VariantError
-
-    from .truth import ScoreError
-
-    return (SpecError, DatasetExistsError, VariantError, InputError, ScoreError, FileNotFoundError)
+# Errors a user can cause and fix: shown as one line, exit code 1.
+KNOWN_ERRORS = (BoreBenchError,)
 
 
 def _setup_logging(verbose: bool) -> None:
@@ -121,7 +117,7 @@ def render(
                 variant=variant,
                 progress=lambda done, total: bar.update(task, completed=done, total=total),
             )
-    except _known_errors() as exc:
+    except KNOWN_ERRORS as exc:
         _fail(exc)
     _print_dataset(result.path, result)
 
@@ -160,7 +156,7 @@ def scenes() -> None:
 
         for path in sorted(SCENES_DIR.glob("*.toml"), key=lambda p: p.stem):
             console.print(scene_line(load_spec(path)), highlight=False, soft_wrap=True)
-    except _known_errors() as exc:
+    except KNOWN_ERRORS as exc:
         _fail(exc)
 
 
@@ -183,7 +179,7 @@ def reconstruct(
     _setup_logging(verbose)
     try:
         result = _reconstruct(dataset, method, out, stage_overrides(set_ or []))
-    except _known_errors() as exc:
+    except KNOWN_ERRORS as exc:
         _fail(exc)
     if result.status != "complete":
         err_console.print(f"[bold red]run failed:[/] {result.reason}", soft_wrap=True)
@@ -191,9 +187,7 @@ def reconstruct(
 
 
 def stage_overrides(items: list[str]) -> dict[str, dict]:
-    """--set STAGE.KEY=VALUE items as the runner's overrides (checked there)."""
-    from pipeline.fileio import InputError
-
+    """--set STAGE.KEY=VALUE items as the runner's changes (type-checked there)."""
     out: dict[str, dict] = {}
     for item in items:
         target, eq, text = item.partition("=")
@@ -244,14 +238,34 @@ def score(
     panorama_json: Annotated[
         Path | None, typer.Option(help="Its json (default: beside the PNG, same stem).")
     ] = None,
+    given_frames: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            help="How many frames the other tool was given (registered fraction; default: "
+            "every frame of the video).",
+        ),
+    ] = None,
+    metric_scale: Annotated[
+        bool,
+        typer.Option(
+            "--metric-scale",
+            help="The other tool's outputs are in metres (it scaled them); else they are "
+            "brought to metres by the trajectory's Sim(3).",
+        ),
+    ] = False,
     method: Annotated[str, typer.Option(help="Name for the other tool's results.")] = "external",
     out: Annotated[
-        Path | None, typer.Option("-o", "--out", help="Write the other tool's scores here.")
+        Path | None,
+        typer.Option(
+            "-o", "--out", help="Write the other tool's scores here (and heatmaps beside them)."
+        ),
     ] = None,
     verbose: Annotated[bool, typer.Option("-v", "--verbose")] = False,
 ) -> None:
-    """Score a run against the dataset's truth (writes RUN/scores.json), or files from any
-    other tool (--trajectory/--cloud/--panorama); prints a table."""
+    """Score a run against the dataset's truth (writes RUN/scores.json and heatmaps), or
+    files from any other tool (--trajectory/--cloud/--panorama); prints a table. Both go
+    through the same scorer: the same content gives the same metrics."""
     _setup_logging(verbose)
     external = any(x is not None for x in (trajectory, cloud, panorama))
     try:
@@ -260,15 +274,23 @@ def score(
         if run is not None:
             _score(dataset, run, floor)
             return
-        from .external import score_external
-        from .score import write_scores
+        from .score import score_files
 
         with err_console.status("scoring"):
-            scores = score_external(dataset, trajectory, cloud, panorama, panorama_json, method)
+            scores, scored, truth = score_files(
+                dataset,
+                trajectory=trajectory,
+                cloud=cloud,
+                panorama=panorama,
+                panorama_json=panorama_json,
+                given=given_frames,
+                metric=metric_scale,
+                method=method,
+            )
         if out:
-            write_scores(out, scores)
+            _write_scores(out, scores, scored, truth)
         console.print(scores_table(scores))
-    except _known_errors() as exc:
+    except KNOWN_ERRORS as exc:
         _fail(exc)
 
 
@@ -295,17 +317,29 @@ def export(
         from .export import export_dataset
 
         path = export_dataset(dataset, fmt, out, stride=stride, overwrite=overwrite)
-    except _known_errors() as exc:
+    except KNOWN_ERRORS as exc:
         _fail(exc)
     console.print(f"[bold]export[/] {path}")
 
 
+def _write_scores(path: Path, scores: dict, scored, truth) -> None:
+    """scores.json and the heatmaps beside it."""
+    from formats.files import write_json
+
+    from .heatmaps import write_heatmaps
+
+    write_json(path, scores)
+    write_heatmaps(path.parent, truth, scored)
+
+
 def _score(dataset: Path, run: Path, floor: bool = False) -> dict:
-    from .score import score_run, write_scores
+    from formats.layout import RUN
+
+    from .score import score_run
 
     with err_console.status("scoring"):
-        scores = score_run(dataset, run, floor)
-    write_scores(run / "scores.json", scores)
+        scores, scored, truth = score_run(dataset, run, floor)
+    _write_scores(run / RUN.scores, scores, scored, truth)
     console.print(scores_table(scores))
     return scores
 
@@ -321,24 +355,12 @@ def scores_table(scores: dict):
     if floors:
         table.add_column("truth-pose floor", justify="right")
     for m in scores["metrics"]:
-        value, unit = display(m["value"], m["unit"])
+        value, unit = catalogue.display(m["value"], m["unit"])
         row = [m["name"], value, unit]
         if floors and "truth_pose_floor_m" in m["params"]:
-            row.append(display(m["params"]["truth_pose_floor_m"], m["unit"])[0])
+            row.append(catalogue.display(m["params"]["truth_pose_floor_m"], m["unit"])[0])
         table.add_row(*row)
     return table
-
-
-def display(value: float, unit: str) -> tuple[str, str]:
-    """Values as people read them: millimetres, mm², degrees, MB."""
-    scale, shown = {
-        "m": (1e3, "mm"),
-        "m^2": (1e6, "mm²"),
-        "rad": (57.29577951308232, "deg"),
-        "B": (1e-6, "MB"),
-        "m/m": (1e3, "mm/m"),
-    }.get(unit, (1.0, unit))
-    return f"{value * scale:.4g}", shown
 
 
 @app.command()
@@ -373,7 +395,7 @@ def run(
                 )
         result = _reconstruct(dataset, method, out / "run")
         _score(dataset, out / "run")
-    except _known_errors() as exc:
+    except KNOWN_ERRORS as exc:
         _fail(exc)
     if result.status != "complete":
         err_console.print(f"[bold red]run failed:[/] {result.reason}", soft_wrap=True)
@@ -381,15 +403,6 @@ def run(
 
 
 # --------------------------------------------------------------------------- sweeps
-
-
-def _bench_errors() -> tuple[type[BaseException], ...]:
-    from .gates import GateError
-    from .history import HistoryError
-    from .report import ReportError
-    from .sweep import SweepError
-
-    return (*_known_errors(), SweepError, HistoryError, GateError, ReportError)
 
 
 @app.command()
@@ -443,7 +456,7 @@ def sweep(
                 spec, out, history, workers, scheduler, dask_workers, on_progress=show
             )
             show(result)
-    except _bench_errors() as exc:
+    except KNOWN_ERRORS as exc:
         _fail(exc)
     console.print(
         f"sweep {spec.name}: {result.done} complete, {result.failed} failed, "
@@ -495,7 +508,7 @@ def history(
         from .history import History
 
         if not db.is_file():
-            raise FileNotFoundError(f"{db}: no results history here")
+            raise InputError(f"{db}: no results history here")
         with History(db) as hist:
             if metric:
                 table = Table(title=f"{metric} over time")
@@ -524,7 +537,9 @@ def history(
             for col in ("scene", "method", "seed", "status", "metric", "value", "unit"):
                 table.add_column(col)
             for r in _rows_of(hist, sid):
-                value, unit = ("", "") if r["name"] is None else display(r["value"], r["unit"])
+                value, unit = (
+                    ("", "") if r["name"] is None else catalogue.display(r["value"], r["unit"])
+                )
                 status = r.get("status") or ""
                 if status == "failed" and r.get("reason"):
                     status = f"failed: {r['reason']}"
@@ -532,7 +547,7 @@ def history(
                     r["scene"], r["method"], str(r["seed"]), status, r["name"] or "", value, unit
                 )
             console.print(table)
-    except _bench_errors() as exc:
+    except KNOWN_ERRORS as exc:
         _fail(exc)
 
 
@@ -569,7 +584,7 @@ def gate(
         from .history import History
 
         if not db.is_file():
-            raise FileNotFoundError(f"{db}: no results history here")
+            raise InputError(f"{db}: no results history here")
         with History(db) as hist:
             rows = _rows_of(hist, _sweep_id(hist, sweep_name, db))
         if update_baseline:
@@ -582,7 +597,7 @@ def gate(
         outcomes = evaluate(rows, absolute, relative, base)
         if junit:
             write_junit(outcomes, junit)
-    except _bench_errors() as exc:
+    except KNOWN_ERRORS as exc:
         _fail(exc)
     table = Table(title=f"gates {gates.name}")
     for col in ("scene", "method", "seed", "metric", "value", "reference", "verdict", "reason"):
@@ -613,7 +628,7 @@ def report(
 
         with err_console.status("building the report"):
             index = build_report(db, out, sweep=sweep_name)
-    except _bench_errors() as exc:
+    except KNOWN_ERRORS as exc:
         _fail(exc)
     console.print(f"[bold]report[/] {index}")
 

@@ -12,15 +12,16 @@ import os
 import shutil
 from pathlib import Path
 
-from pipeline.fileio import InputError
+from formats.errors import InputError
+from formats.images import write_png
+from formats.layout import DATASET
+from formats.names import frame_name
+from formats.observed import read_camera
+from formats.video import read_frames
 
 log = logging.getLogger(__name__)
 
 FORMATS = ("colmap", "images", "tum")
-
-
-class ExportError(InputError):
-    """A dataset or request that cannot be exported; one line naming the file."""
 
 
 def _partial(out: Path) -> Path:
@@ -29,7 +30,7 @@ def _partial(out: Path) -> Path:
 
 def _check_out(out: Path, overwrite: bool) -> None:
     if out.is_file() or (out.is_dir() and any(out.iterdir()) and not overwrite):
-        raise ExportError(f"{out}: exists and is not an empty folder (remove it or choose another)")
+        raise InputError(f"{out}: exists and is not an empty folder (remove it or choose another)")
 
 
 def _commit(partial: Path, out: Path) -> None:
@@ -48,38 +49,21 @@ def _commit(partial: Path, out: Path) -> None:
 
 
 def write_frames(video: Path, folder: Path, stride: int = 1) -> int:
-    """Every `stride`-th frame of the video as folder/%06d.png (the video index); the count."""
-    import av
-    import cv2
-
+    """Every `stride`-th frame of the video, named by its video index; the count."""
     if not video.is_file():
-        raise ExportError(f"{video}: missing (expected the inspection video)")
-    folder.mkdir(parents=True, exist_ok=True)
+        raise InputError(f"{video}: missing (expected the inspection video)")
     count = 0
-    try:
-        with av.open(str(video)) as container:
-            for index, frame in enumerate(container.decode(video=0)):
-                if index % stride:
-                    continue
-                bgr = frame.to_ndarray(format="bgr24")
-                if not cv2.imwrite(str(folder / f"{index:06d}.png"), bgr):
-                    raise ExportError(f"{folder}: could not write {index:06d}.png")
-                count += 1
-    except (av.error.FFmpegError, OSError) as exc:
-        raise ExportError(f"{video}: not a readable video ({type(exc).__name__})") from None
+    for index, _, image in read_frames(video, stride):
+        write_png(folder / frame_name(index), image)
+        count += 1
     if not count:
-        raise ExportError(f"{video}: no frames could be decoded")
+        raise InputError(f"{video}: no frames could be decoded")
     return count
 
 
 def cameras_txt(camera_json: Path) -> str:
     """A COLMAP cameras.txt holding the nominal camera of observed/camera.json as camera 1."""
-    from pipeline.observed import load_camera
-
-    try:
-        cam = load_camera(camera_json)
-    except InputError as exc:
-        raise ExportError(str(exc)) from None
+    cam = read_camera(camera_json)
     params = " ".join(repr(float(p)) for p in cam.params)
     return (
         "# Camera list with one line of data per camera:\n"
@@ -94,28 +78,28 @@ def export_dataset(
 ) -> Path:
     """Write `dataset` as `fmt` into `out`; returns out.
 
-    images: out/images/%06d.png, every `stride`-th video frame, named by video index.
+    images: out/images/<frame name>, every `stride`-th video frame, named by video index.
     colmap: those images and out/sparse/0/ with the nominal camera (cameras.txt, camera 1)
     and empty images.txt and points3D.txt. tum: out/trajectory.tum, the true trajectory.
     An existing non-empty out is refused unless `overwrite`.
     """
     dataset, out = Path(dataset), Path(out)
     if fmt not in FORMATS:
-        raise ExportError(f"unknown export format {fmt!r}: expected one of {', '.join(FORMATS)}")
+        raise InputError(f"unknown export format {fmt!r}: expected one of {', '.join(FORMATS)}")
     if not isinstance(stride, int) or stride < 1:
-        raise ExportError(f"stride must be a positive whole number, got {stride!r}")
+        raise InputError(f"stride must be a positive whole number, got {stride!r}")
     if not dataset.is_dir():
-        raise ExportError(f"{dataset}: missing (expected a dataset folder)")
-    observed = dataset / "observed"
+        raise InputError(f"{dataset}: missing (expected a dataset folder)")
+    observed = dataset / DATASET.observed
     if fmt == "tum":
-        source = dataset / "truth" / "trajectory.tum"
+        source = dataset / DATASET.truth / DATASET.trajectory
         if not source.is_file():
-            raise ExportError(
+            raise InputError(
                 f"{dataset}: no truth/trajectory.tum (only a simulated dataset has a true "
                 "trajectory)"
             )
     elif not observed.is_dir():
-        raise ExportError(f"{dataset}: no observed/ folder (expected observed/video.mp4)")
+        raise InputError(f"{dataset}: no observed/ folder (expected observed/video.mp4)")
     _check_out(out, overwrite)
     partial = _partial(out)
     shutil.rmtree(partial, ignore_errors=True)
@@ -125,8 +109,8 @@ def export_dataset(
             shutil.copyfile(source, partial / "trajectory.tum")
             log.info("export: %s → %s", source, out / "trajectory.tum")
         else:
-            cameras = cameras_txt(observed / "camera.json") if fmt == "colmap" else None
-            n = write_frames(observed / "video.mp4", partial / "images", stride)
+            cameras = cameras_txt(observed / DATASET.camera) if fmt == "colmap" else None
+            n = write_frames(observed / DATASET.video, partial / "images", stride)
             if cameras is not None:
                 sparse = partial / "sparse" / "0"
                 sparse.mkdir(parents=True)

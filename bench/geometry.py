@@ -11,12 +11,11 @@ for the report.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
+from .catalogue import Metric
 from .metrics.surface import (
     distance_stats,
     fscore,
@@ -102,7 +101,7 @@ def signed_deviation(points: np.ndarray, truth: Truth) -> np.ndarray:
 
 @dataclass
 class GeometryResult:
-    metrics: list  # of score.Metric-like dicts (name, value, unit, params)
+    metrics: list[Metric]
     wall: np.ndarray  # truth wall points
     completeness: np.ndarray  # their distance to the reconstruction
     points: np.ndarray  # reconstruction points (aligned)
@@ -136,62 +135,25 @@ def geometry_scores(
     tau_params = {"tau_m": tau, "alignment": alignment}
     wall_params = {"wall_points": len(wall), "alignment": alignment, "tau_m": tau}
 
-    def m(name, value, unit, p):
-        return {"name": name, "value": value, "unit": unit, "params": dict(p)}
+    def m(name, value, p):
+        return Metric(name, value, dict(p))
 
     metrics = [
-        m("geometry.accuracy_mean", a["mean"], "m", params),
-        m("geometry.accuracy_median", a["median"], "m", params),
-        m("geometry.accuracy_sigma", a["sigma"], "m", params),
-        m("geometry.accuracy_p95", a["p95"], "m", params),
+        m("geometry.accuracy_mean", a["mean"], params),
+        m("geometry.accuracy_median", a["median"], params),
+        m("geometry.accuracy_sigma", a["sigma"], params),
+        m("geometry.accuracy_p95", a["p95"], params),
         # GOM-style report of the signed deviation from the nominal surface.
-        m("geometry.deviation_mean", g["mean"], "m", {**params, "sign": "+ outside the wall"}),
-        m("geometry.deviation_max", g["max"], "m", params),
-        m("geometry.deviation_min", g["min"], "m", params),
-        m("geometry.deviation_sigma", g["sigma"], "m", params),
-        m("geometry.completeness_mean", float(comp.mean()), "m", wall_params),
-        m("geometry.completeness_median", float(np.median(comp)), "m", wall_params),
-        m("geometry.completeness", float((comp < tau).mean()), "1", wall_params),
-        m("geometry.precision", f["precision"], "1", tau_params),
-        m("geometry.recall", f["recall"], "1", tau_params),
-        m("geometry.fscore", f["fscore"], "1", tau_params),
+        m("geometry.deviation_mean", g["mean"], {**params, "sign": "+ outside the wall"}),
+        m("geometry.deviation_max", g["max"], params),
+        m("geometry.deviation_min", g["min"], params),
+        m("geometry.deviation_sigma", g["sigma"], params),
+        m("geometry.completeness_mean", float(comp.mean()), wall_params),
+        m("geometry.completeness_median", float(np.median(comp)), wall_params),
+        m("geometry.precision", f["precision"], tau_params),
+        # Completeness at τ (the share of the wall within τ); `geometry.completeness` is
+        # its alias in the catalogue.
+        m("geometry.recall", f["recall"], {**tau_params, "wall_points": len(wall)}),
+        m("geometry.fscore", f["fscore"], tau_params),
     ]
     return GeometryResult(metrics, wall, comp, surface.points, dev)
-
-
-def wall_grid(truth: Truth, points: np.ndarray, values: np.ndarray, s_range, shape):
-    """Mean of values binned on the unwrapped wall (rows: s, columns: θ); NaN = none."""
-    s = truth.project_to_centreline(points)
-    th = np.mod(truth.theta_of(points), 2 * math.pi)
-    rows, cols = shape
-    r = ((s - s_range[0]) / (s_range[1] - s_range[0]) * rows).astype(int)
-    c = np.minimum((th / (2 * math.pi) * cols).astype(int), cols - 1)
-    ok = (r >= 0) & (r < rows)
-    total = np.zeros(shape)
-    count = np.zeros(shape)
-    np.add.at(total, (r[ok], c[ok]), values[ok])
-    np.add.at(count, (r[ok], c[ok]), 1)
-    with np.errstate(invalid="ignore"):
-        return total / count
-
-
-def write_heatmap(path: Path, truth: Truth, result: GeometryResult, s_range, tau: float) -> None:
-    """Two unwrapped-wall panels side by side: completeness (truth wall → reconstruction)
-    and accuracy (|deviation| of the reconstruction); 0 (dark) to 2τ (bright yellow),
-    grey where there is nothing."""
-    from pipeline.fileio import write_image
-
-    from .heatmaps import heat_rgb
-
-    perimeter = float(np.median(truth.perimeters()))
-    cols = int(np.clip(perimeter / (2 * tau), 90, 720))  # cells of about 2τ: several samples each
-    rows = max(10, min(2000, int(cols * (s_range[1] - s_range[0]) / perimeter)))
-    panels = []
-    for pts, vals in (
-        (result.wall, result.completeness),
-        (result.points, np.abs(result.deviation)),
-    ):
-        grid = wall_grid(truth, pts, vals, s_range, (rows, cols))
-        panels.append(heat_rgb(grid, 2 * tau, empty=(128, 128, 128)))
-    gap = np.full((rows, 8, 3), 255, np.uint8)
-    write_image(path, np.concatenate([panels[0], gap, panels[1]], axis=1))

@@ -1,107 +1,81 @@
-"""Scoring a run folder against a dataset's truth: scores.json with DESIGN.md's names.
+"""The one scorer: every metric of a reconstruction's outputs against a dataset's truth.
 
-Every metric is {name, value, unit, params}, SI units; a metric a run cannot produce is
-absent, never zero. Alignment of the run to the truth goes through the camera centres
-(matched by frame name): Sim(3) for the shape, SE(3) for metric methods.
+`score(truth, outputs)` holds the only sequence of metrics, for runs and other tools'
+files alike (bench/outputs.py loads both). Metrics are catalogue entries (bench/catalogue.py)
+in SI units; a metric the outputs cannot give is absent, never zero. The outputs meet the
+truth through the Sim(3) of their camera centres (matched by frame), refined by ICP for
+the geometry. Nothing here writes files: the caller writes scores.json and the heatmaps
+from what `score` returns.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import math
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from pipeline.runner import observed_hash
-
+from . import catalogue
+from .catalogue import Metric
+from .geometry import GeometryResult, Surface, geometry_scores, mesh_surface
 from .metrics import panorama as pano_metrics
-from .metrics.surface import point_to_mesh, sample_mesh, wall_area
+from .metrics.surface import mesh_area, point_to_mesh, sample_mesh, wall_area
 from .metrics.trajectory import Similarity, ate_rmse, path_length, rpe_per_metre
-from .truth import ScoreError, Truth, load_truth
+from .outputs import Outputs, Panorama, Reconstruction, Trajectory
+from .truth import ScoreError, Truth
 
 log = logging.getLogger(__name__)
 
-DEFAULTS = {
-    "coverage_tolerance_sizes": 0.05,  # a truth wall point is covered within 5 % of the size
-    "rpe_segment_fraction": 0.1,  # RPE over a tenth of the path (at most 1 m)
-    # Contrast normalisation window for panorama matching, and the neighbourhood (patches)
-    # of the displacement field's median filter: on the copper preset a panorama built
-    # from the true poses and surface measures 0.10 mm median displacement with these,
-    # 0.34 mm with a 2 mm window and no filter (docs/results-001.md).
-    "local_normalisation_mm": 1.0,
-    "displacement_median_patches": 3,
-}
+# Contrast normalisation window for panorama matching, and the neighbourhood (patches)
+# of the displacement field's median filter: on the copper preset a panorama built from
+# the true poses and surface measures 0.10 mm median displacement with these, 0.34 mm
+# with a 2 mm window and no filter (docs/results-001.md).
+LOCAL_NORMALISATION_M = 1e-3
+DISPLACEMENT_MEDIAN_PATCHES = 3
+PATCH_PX, STRIDE_PX = 48, 32
 
 
 @dataclass
-class Metric:
-    name: str
-    value: float
-    unit: str
-    params: dict[str, Any] = field(default_factory=dict)
+class Scored:
+    """The metrics, and what the heatmaps are drawn from."""
 
-    def to_json(self) -> dict[str, Any]:
-        return {"name": self.name, "value": self.value, "unit": self.unit, "params": self.params}
-
-
-def _read(path: Path, what: str) -> Any:
-    if not path.is_file():
-        raise ScoreError(f"{path}: missing (expected {what})")
-    return json.loads(path.read_text())
-
-
-def frame_index(name: str) -> int:
-    return int(Path(name).stem)
+    metrics: list[Metric]
+    geometry: GeometryResult | None = None
+    displacement: tuple[Any, np.ndarray, tuple[int, int]] | None = None  # field, mm, shape
+    s_range: tuple[float, float] = (0.0, 0.0)
+    tau: float = 0.0
 
 
 # --------------------------------------------------------------------------- trajectory
 
 
-def run_poses(run: Path) -> tuple[list[str], np.ndarray]:
-    """Registered frame names and their world_from_cam poses from the run's sparse model."""
-    import pycolmap
-
-    rec = pycolmap.Reconstruction(str(run / "sparse"))
-    images = sorted((rec.images[i] for i in rec.reg_image_ids()), key=lambda im: im.name)
-    poses = np.array(
-        [np.vstack([im.cam_from_world().inverse().matrix(), [0, 0, 0, 1]]) for im in images]
-    )
-    return [im.name for im in images], poses.reshape(-1, 4, 4)
-
-
-def trajectory_metrics(truth: Truth, names: list[str], est: np.ndarray, n_frames: int):
-    idx = np.array([frame_index(n) for n in names])
+def trajectory_metrics(truth: Truth, traj: Trajectory) -> tuple[list[Metric], Similarity | None]:
+    idx = traj.frames
     if len(idx) and idx.max() >= len(truth.poses):
-        raise ScoreError("the run's frames are not frames of this dataset's video")
+        raise ScoreError("the trajectory's frames are not frames of this dataset's video")
     metrics = [
         Metric(
             "trajectory.registered_fraction",
-            len(names) / max(n_frames, 1),
-            "1",
-            {"registered": len(names), "frames": n_frames},
+            len(idx) / max(traj.given, 1),
+            {"registered": len(idx), "frames": traj.given},
         )
     ]
-    if len(names) < 3:
+    if len(idx) < 3:
         return metrics, None
-    gt = truth.poses[idx]
+    est, gt = traj.poses, truth.poses[idx]
     sim_err, sim = ate_rmse(est[:, :3, 3], gt[:, :3, 3], with_scale=True)
     se_err, _ = ate_rmse(est[:, :3, 3], gt[:, :3, 3], with_scale=False)
     length = float(path_length(gt[:, :3, 3])[-1])
-    segment = min(1.0, DEFAULTS["rpe_segment_fraction"] * length)
+    segment = min(1.0, catalogue.RPE_SEGMENT_FRACTION * length)
     metrics += [
-        Metric("trajectory.ate_rmse_sim3", sim_err, "m", {"alignment": "sim3", "frames": len(idx)}),
-        Metric("trajectory.ate_rmse_se3", se_err, "m", {"alignment": "se3", "frames": len(idx)}),
-        Metric(
-            "trajectory.rpe_per_m", rpe_per_metre(est, gt, segment), "m/m", {"segment_m": segment}
-        ),
+        Metric("trajectory.ate_rmse_sim3", sim_err, {"alignment": "sim3", "frames": len(idx)}),
+        Metric("trajectory.ate_rmse_se3", se_err, {"alignment": "se3", "frames": len(idx)}),
+        Metric("trajectory.rpe_per_m", rpe_per_metre(est, gt, segment), {"segment_m": segment}),
         Metric(
             "trajectory.scale_error",
             abs(sim.scale - 1.0),
-            "1",
             {"sim3_scale": sim.scale, "path_length_m": length},
         ),
     ]
@@ -111,11 +85,7 @@ def trajectory_metrics(truth: Truth, names: list[str], est: np.ndarray, n_frames
 # --------------------------------------------------------------------------- fit
 
 
-def fit_metrics(truth: Truth, run: Path, sim: Similarity) -> list[Metric]:
-    fit_json = run / "fit.json"
-    if not fit_json.is_file():
-        return []
-    fit = json.loads(fit_json.read_text())
+def fit_metrics(truth: Truth, fit: dict[str, Any], sim: Similarity) -> list[Metric]:
     out = []
     measured_secs = fit.get("measured_sections", [])
     if measured_secs:
@@ -125,34 +95,22 @@ def fit_metrics(truth: Truth, run: Path, sim: Similarity) -> list[Metric]:
         measured = np.array([m["size_m"] for m in measured_secs])
         true = np.interp(s, truth.centreline["s"], truth.sizes())
         err = np.abs(measured - true) / true
-        out.append(
-            Metric(
-                "fit.diameter_error",
-                float(np.median(err)),
-                "1",
-                {
-                    "sections": len(err),
-                    "p95": float(np.percentile(err, 95)),
-                    "max": float(err.max()),
-                    "measured_m": float(np.median(measured)),
-                    "note": "free-size fits of the final model's slices, in the run's metres",
-                },
-            )
-        )
+        params = {
+            "sections": len(err),
+            "p95": float(np.percentile(err, 95)),
+            "max": float(err.max()),
+            "measured_m": float(np.median(measured)),
+            "note": "free-size fits of the final model's slices, in the run's metres",
+        }
+        out.append(Metric("fit.diameter_error", float(np.median(err)), params))
     secs = fit.get("sections", [])
     if secs:
         centres = sim.apply(np.array([x["centre"] for x in secs]))
         axes = np.array([sim.apply_rotation(np.array(x["axis"])) for x in secs])
         tangents = truth.tangent_at(truth.project_to_centreline(centres))
         ang = np.arccos(np.clip(np.abs((axes * tangents).sum(1)), 0, 1))
-        out.append(
-            Metric(
-                "fit.axis_angle_error",
-                float(np.median(ang)),
-                "rad",
-                {"sections": len(ang), "max": float(ang.max())},
-            )
-        )
+        params = {"sections": len(ang), "max": float(ang.max())}
+        out.append(Metric("fit.axis_angle_error", float(np.median(ang)), params))
     return out
 
 
@@ -164,11 +122,8 @@ def traversed_range(truth: Truth) -> tuple[float, float]:
     return float(s.min()), float(s.max())
 
 
-def traversed_wall(truth: Truth) -> tuple[tuple[float, float], float, float]:
-    """The traversed s range, the true wall area in it, and the coverage tolerance."""
-    s_range = traversed_range(truth)
-    area = wall_area(np.array(truth.centreline["s"]), truth.perimeters(), *s_range)
-    return s_range, area, DEFAULTS["coverage_tolerance_sizes"] * float(np.median(truth.sizes()))
+def mesh_coverage_tolerance(truth: Truth) -> float:
+    return catalogue.MESH_COVERAGE_TOLERANCE_SIZES * float(np.median(truth.sizes()))
 
 
 def truth_wall_points(truth: Truth, s0: float, s1: float, spacing: float) -> np.ndarray:
@@ -178,53 +133,74 @@ def truth_wall_points(truth: Truth, s0: float, s1: float, spacing: float) -> np.
     return pts[(s >= s0) & (s <= s1)]
 
 
-def mesh_metrics(truth: Truth, run: Path, sim: Similarity, s_range, tau: float):
-    mesh_json, mesh_ply = run / "mesh.json", run / "mesh.ply"
-    if not mesh_json.is_file():
-        return [], None
-    area = json.loads(mesh_json.read_text()).get("area_m2", 0.0)
-    metrics = [Metric("surface.mesh_area", area, "m^2", {"frame": "run (metric)"})]
-    if not mesh_ply.is_file() or area <= 0:
-        return metrics, area
-    import open3d as o3d
+def in_metres(outputs: Outputs, sim: Similarity | None) -> Similarity | None:
+    """What brings the reconstruction to metres before anything is measured on it: nothing
+    where it claims metric scale or nothing aligns it, else its Sim(3)."""
+    return None if outputs.metric else sim
 
-    mesh = o3d.io.read_triangle_mesh(str(mesh_ply))
-    verts = sim.apply(np.asarray(mesh.vertices))
-    tris = np.asarray(mesh.triangles)
+
+def mesh_metrics(
+    truth: Truth,
+    recon: Reconstruction,
+    sim: Similarity | None,
+    scale_to_m: Similarity | None,
+    s_range,
+) -> list[Metric]:
+    """surface.mesh_area (in metres: as given for a metric reconstruction) and
+    surface.mesh_coverage (the traversed wall within τ_cov of the aligned mesh)."""
+    vertices = recon.vertices if scale_to_m is None else scale_to_m.apply(recon.vertices)
+    area = mesh_area(vertices, recon.triangles)
+    frame = "as given (metric)" if scale_to_m is None else "sim3 from the trajectory"
+    metrics = [Metric("surface.mesh_area", area, {"frame": frame})]
+    if area <= 0:
+        return metrics
+    tau = mesh_coverage_tolerance(truth)
+    aligned = recon.vertices if sim is None else sim.apply(recon.vertices)
     wall = truth_wall_points(truth, *s_range, spacing=tau / 2)
-    covered = point_to_mesh(wall, verts, tris) < tau
+    covered = point_to_mesh(wall, aligned, recon.triangles) < tau
     top = np.cos(truth.theta_of(wall)) > 0
-    by_side = {"top_half": float(covered[top].mean()), "bottom_half": float(covered[~top].mean())}
-    metrics.append(
-        Metric(
-            "surface.mesh_coverage",
-            float(covered.mean()),
-            "1",
-            {"tau_m": tau, "alignment": "sim3", **by_side},
-        )
-    )
-    return metrics, area
+    params = {
+        "tau_m": tau,
+        "alignment": "sim3" if sim is not None else "none (as given)",
+        "top_half": float(covered[top].mean()),
+        "bottom_half": float(covered[~top].mean()),
+    }
+    metrics.append(Metric("surface.mesh_coverage", float(covered.mean()), params))
+    return metrics
+
+
+def geometry_metrics(
+    truth: Truth, recon: Reconstruction, sim: Similarity | None, metric: bool, s_range
+) -> tuple[list[Metric], GeometryResult]:
+    """geometry.*: the reconstruction aligned by `sim` (None: as given), ICP at τ."""
+    tau = truth.tolerance()
+    if recon.triangles is not None:
+        # Sampled at τ/4 in metres: in its own units, τ/4 over its scale where it has none.
+        own_tau = tau if metric or sim is None else tau / sim.scale
+        surface = mesh_surface(recon.vertices, recon.triangles, own_tau)
+    else:
+        surface = Surface(recon.vertices, kind=recon.kind)
+    wall = truth_wall_points(truth, *s_range, spacing=tau / 2)
+    result = geometry_scores(truth, surface, wall, sim, tau)
+    for m in result.metrics:
+        m.params["source"] = recon.source
+    return result.metrics, result
 
 
 # --------------------------------------------------------------------------- panorama
 
 
-def panorama_metrics(truth: Truth, run: Path, s_range, truth_area: float) -> tuple[list, float]:
-    from pipeline.fileio import read_image
-
-    pano_png, pano_json = run / "panorama.png", run / "panorama.json"
-    if not pano_png.is_file():
-        return [], None
-    info = json.loads(pano_json.read_text())
-    rgba = read_image(pano_png)
+def panorama_metrics(truth: Truth, pano: Panorama, s_range) -> tuple[list[Metric], Any]:
+    """surface.panorama_area and _coverage, panorama.ncc, displacement and defect error;
+    and the displacement field (field, magnitudes in m, panorama shape) or None."""
+    rgba, grid = pano.rgba, pano.grid
     covered = rgba[..., 3] > 0
-    px, width = info["px_per_m"], info["width_px"]
-    cell = (info["perimeter_m"] / width) / px
-    area = float(covered.sum() * cell)
-    metrics = [Metric("surface.panorama_area", area, "m^2", {"px_per_m": px})]
+    px, width = grid.px_per_m, grid.width_px
+    area = float(covered.sum() * grid.cell_area_m2)
+    metrics = [Metric("surface.panorama_area", area, {"px_per_m": px})]
     atlas_info = truth.atlas_info
     atlas = pano_metrics.resample_to(truth.atlas(), atlas_info["px_per_m"], px, width)
-    sigma = DEFAULTS["local_normalisation_mm"] * 1e-3 * px
+    sigma = LOCAL_NORMALISATION_M * px
     a_norm = pano_metrics.normalise_local(pano_metrics.grey(atlas), sigma)
     p_norm = pano_metrics.normalise_local(pano_metrics.grey(rgba), sigma, covered)
     row, col, peak = pano_metrics.global_shift(p_norm, a_norm)
@@ -234,74 +210,44 @@ def panorama_metrics(truth: Truth, run: Path, s_range, truth_area: float) -> tup
     t1 = int(math.ceil((s_range[1] - atlas_info["s_start_m"]) * px))
     traversed = on_atlas[max(t0, 0) : t1]
     top = np.cos(2 * np.pi * (np.arange(width) + 0.5) / width) > 0  # atlas columns by θ
-    by_side = {
+    params = {
+        "alignment": "global (s, θ) shift",
+        "s_m": row / px + atlas_info["s_start_m"] - grid.s_start_m,
+        "theta_fraction": col / width,
+        "peak_ncc": peak,
         "top_half": float(traversed[:, top].mean()),
         "bottom_half": float(traversed[:, ~top].mean()),
     }
-    shift = {
-        "s_m": row / px + atlas_info["s_start_m"] - info["s_start_m"],
-        "theta_fraction": col / width,
-        "peak_ncc": peak,
-    }
-    metrics.append(
-        Metric(
-            "surface.panorama_coverage",
-            float(traversed.mean()),
-            "1",
-            {"alignment": "global (s, θ) shift", **shift, **by_side},
-        )
-    )
+    metrics.append(Metric("surface.panorama_coverage", float(traversed.mean()), params))
     aligned = pano_metrics.aligned_atlas(a_norm, (row, col), p_norm.shape)
     polarity = 1.0 if peak >= 0 else -1.0
-    metrics.append(
-        Metric(
-            "panorama.ncc",
-            abs(pano_metrics.ncc(p_norm, aligned, covered)),
-            "1",
-            {
-                "local_normalisation_m": DEFAULTS["local_normalisation_mm"] * 1e-3,
-                # -1: the picture's contrast is the albedo's inverted (metal walls)
-                "polarity": polarity,
-            },
-        )
-    )
-    k = DEFAULTS["displacement_median_patches"]
+    params = {
+        "local_normalisation_m": LOCAL_NORMALISATION_M,
+        # -1: the picture's contrast is the albedo's inverted (metal walls)
+        "polarity": polarity,
+    }
+    metrics.append(Metric("panorama.ncc", abs(pano_metrics.ncc(p_norm, aligned, covered)), params))
     disp = pano_metrics.patch_displacements(
-        p_norm, covered, aligned, patch=48, stride=32, polarity=polarity
+        p_norm, covered, aligned, patch=PATCH_PX, stride=STRIDE_PX, polarity=polarity
     )
-    disp = pano_metrics.median_filtered(disp, 32, width, k)
-    if len(disp.d_row):
-        m_per_row, m_per_col = 1 / px, info["perimeter_m"] / width
-        mag = np.hypot(disp.d_row * m_per_row, disp.d_col * m_per_col)
-        params = {
-            "patches": len(mag),
-            "patch_px": 48,
-            "stride_px": 32,
-            "median_filter_patches": k,
-            "best_global_shift_removed": True,
-        }
-        metrics += [
-            Metric("panorama.displacement_median", float(np.median(mag)), "m", dict(params)),
-            Metric("panorama.displacement_p95", float(np.percentile(mag, 95)), "m", dict(params)),
-        ]
-        metrics += defect_metrics(truth, disp, (row, col), px, width, mag)
-        write_heatmap(run / HEATMAP, disp, mag, p_norm.shape, 32)
-    return metrics, area
-
-
-HEATMAP = "panorama_displacement.png"  # the displacement field on the unwrapped wall
-
-
-def write_heatmap(path: Path, disp, mag: np.ndarray, shape, stride: int, full_mm: float = 1.0):
-    """The displacement magnitude of each matched patch as a colour map over the panorama's
-    (s, θ) grid, one cell per patch: black where no patch matched, brightest at full_mm."""
-    from pipeline.fileio import write_image
-
-    from .heatmaps import heat_rgb
-
-    grid = np.full((int(np.ceil(shape[0] / stride)), int(np.ceil(shape[1] / stride))), np.nan)
-    grid[(disp.rows // stride).astype(int), (disp.cols // stride).astype(int)] = mag * 1e3
-    write_image(path, heat_rgb(grid, full_mm))
+    disp = pano_metrics.median_filtered(disp, STRIDE_PX, width, DISPLACEMENT_MEDIAN_PATCHES)
+    if not len(disp.d_row):
+        return metrics, None
+    m_per_row, m_per_col = 1 / px, grid.perimeter_m / width
+    mag = np.hypot(disp.d_row * m_per_row, disp.d_col * m_per_col)
+    params = {
+        "patches": len(mag),
+        "patch_px": PATCH_PX,
+        "stride_px": STRIDE_PX,
+        "median_filter_patches": DISPLACEMENT_MEDIAN_PATCHES,
+        "best_global_shift_removed": True,
+    }
+    metrics += [
+        Metric("panorama.displacement_median", float(np.median(mag)), dict(params)),
+        Metric("panorama.displacement_p95", float(np.percentile(mag, 95)), dict(params)),
+    ]
+    metrics += defect_metrics(truth, disp, (row, col), px, width, mag)
+    return metrics, (disp, mag, p_norm.shape)
 
 
 def defect_metrics(truth: Truth, disp, shift, px: float, width: int, mag: np.ndarray):
@@ -314,140 +260,128 @@ def defect_metrics(truth: Truth, disp, shift, px: float, width: int, mag: np.nda
         dist = np.hypot(
             disp.rows - r_at, np.minimum(np.abs(disp.cols - c_at), width - np.abs(disp.cols - c_at))
         )
-        if len(dist) and dist.min() < 48:
+        if len(dist) and dist.min() < PATCH_PX:
             errs.append({"type": d["type"], "s_m": d["s"], "error_m": float(mag[np.argmin(dist)])})
     if not errs:
         return []
     worst = max(e["error_m"] for e in errs)
-    return [Metric("panorama.defect_error_max", worst, "m", {"defects": errs})]
+    return [Metric("panorama.defect_error_max", worst, {"defects": errs})]
+
+
+def with_floor(metrics: list[Metric], floor: list[Metric] | str) -> None:
+    """The displacement metrics' truth-pose floor (params `truth_pose_floor_m`), from the
+    floor panorama's own metrics, or why there is none."""
+    values = {m.name: m.value for m in floor} if not isinstance(floor, str) else {}
+    for m in metrics:
+        if m.name.startswith("panorama.displacement"):
+            if isinstance(floor, str):
+                m.params["truth_pose_floor"] = f"unavailable: {floor}"
+            elif m.name in values:
+                m.params["truth_pose_floor_m"] = values[m.name]
+
+
+# --------------------------------------------------------------------------- cost
+
+
+def cost_metrics(record: dict[str, Any]) -> list[Metric]:
+    resumed = set(record.get("resumed_stages", []))
+    timings = record.get("timings_s", {})
+    out = [
+        # A stage skipped on resume reports the time it took when it ran.
+        Metric(f"cost.{k}_s", v, {"resumed": True} if k in resumed else {})
+        for k, v in timings.items()
+        if k != "total"
+    ]
+    if "total" in timings:
+        out.append(Metric("cost.total_s", timings["total"]))
+    if "peak_rss_bytes" in record:
+        out.append(Metric("cost.peak_rss_bytes", record["peak_rss_bytes"]))
+    return out
 
 
 # --------------------------------------------------------------------------- all
 
 
-# --------------------------------------------------------------------------- geometry
-
-
-def run_surface(run: Path, tau: float):
-    """What a run reconstructed, best first: its mesh, its dense cloud, else the points
-    of its sparse model (a method without dense stage is scored on what it has)."""
-    import pycolmap
-
-    from .external import read_ply
-    from .geometry import Surface, mesh_surface
-
-    for name in ("mesh.ply", "dense.ply"):
-        if (run / name).is_file():
-            vertices, triangles = read_ply(run / name)
-            if triangles is not None:
-                return mesh_surface(vertices, triangles, tau), name
-            return Surface(vertices), name
-    if (run / "sparse").is_dir():
-        rec = pycolmap.Reconstruction(str(run / "sparse"))
-        pts = np.array([p.xyz for p in rec.points3D.values()]).reshape(-1, 3)
-        if len(pts):
-            return Surface(pts, kind="sparse points"), "sparse"
-    return None, None
-
-
-def geometry_metrics(truth: Truth, run: Path, sim: Similarity, s_range) -> list[Metric]:
-    """geometry.* (Sim(3) from the trajectory, ICP at τ) and the heatmap on the wall."""
-    from .geometry import geometry_scores, write_heatmap
-
-    tau = truth.tolerance()
-    surface, source = run_surface(run, tau)
-    if surface is None:
-        return []
-    wall = truth_wall_points(truth, *s_range, spacing=tau / 2)
-    result = geometry_scores(truth, surface, wall, sim, tau)
-    write_heatmap(run / "geometry_heatmap.png", truth, result, s_range, tau)
-    return [
-        Metric(m["name"], m["value"], m["unit"], {**m["params"], "source": source})
-        for m in result.metrics
-    ]
-
-
-def cost_metrics(run_json: dict) -> list[Metric]:
-    resumed = set(run_json.get("resumed_stages", []))
-    out = [
-        # A stage skipped on resume reports the time it took when it ran.
-        Metric(f"cost.{k}_s", v, "s", {"resumed": True} if k in resumed else {})
-        for k, v in run_json.get("timings_s", {}).items()
-        if k != "total"
-    ]
-    if "total" in run_json.get("timings_s", {}):
-        out.append(Metric("cost.total_s", run_json["timings_s"]["total"], "s"))
-    if "peak_rss_bytes" in run_json:
-        out.append(Metric("cost.peak_rss_bytes", run_json["peak_rss_bytes"], "B"))
-    return out
-
-
-def with_floor(truth: Truth, run: Path, found: list[Metric], s_range, truth_area: float) -> None:
-    """Add to the displacement metrics the value the truth-pose panorama scores (params
-    `truth_pose_floor_m`), or why it could not be made."""
-    from .floor import FloorUnavailable, truth_pose_panorama
-
-    targets = [m for m in found if m.name.startswith("panorama.displacement")]
-    try:
-        floor_run = truth_pose_panorama(truth, run)
-    except FloorUnavailable as exc:
-        for m in targets:
-            m.params["truth_pose_floor"] = f"unavailable: {exc}"
-        return
-    floor = {m.name: m.value for m in panorama_metrics(truth, floor_run, s_range, truth_area)[0]}
-    for m in targets:
-        if m.name in floor:
-            m.params["truth_pose_floor_m"] = floor[m.name]
-
-
-def score_run(dataset: Path, run: Path, floor: bool = False) -> dict[str, Any]:
-    """All metrics of a run folder against a dataset; returns the scores.json content.
-    With `floor`, the displacement metrics also carry their truth-pose floor."""
-    dataset, run = Path(dataset), Path(run)
-    truth = load_truth(dataset)
-    run_json = _read(run / "run.json", "a run folder's run.json")
-    want = observed_hash(dataset / "observed")
-    if run_json.get("input", {}).get("observed_hash") != want:
-        raise ScoreError(f"{run}: this run was made from another dataset than {dataset}")
+def score(truth: Truth, outputs: Outputs, floor: Panorama | str | None = None) -> Scored:
+    """Every metric the outputs can give. `floor`: the truth-pose panorama of the same
+    frames (or why it could not be made), whose displacement goes into the params."""
     metrics: list[Metric] = []
-    sfm = json.loads((run / "sfm.json").read_text()) if (run / "sfm.json").is_file() else {}
-    sim = None
-    if (run / "sparse").is_dir():
-        names, est = run_poses(run)
-        traj, sim = trajectory_metrics(truth, names, est, sfm.get("frames", len(names)))
-        metrics += traj
-    s_range, truth_area, tau = traversed_wall(truth)
-    metrics.append(Metric("surface.truth_area", truth_area, "m^2", {"s_range_m": list(s_range)}))
-    mesh_area = pano_area = None
-    if sim is not None:
-        metrics += fit_metrics(truth, run, sim)
-        found, mesh_area = mesh_metrics(truth, run, sim, s_range, tau)
+    sim, aligned = None, outputs.trajectory is None  # nothing to align by: as given
+    if outputs.trajectory is not None:
+        found, sim = trajectory_metrics(truth, outputs.trajectory)
         metrics += found
-        metrics += geometry_metrics(truth, run, sim, s_range)
-    found, pano_area = panorama_metrics(truth, run, s_range, truth_area)
-    if floor and found:
-        with_floor(truth, run, found, s_range, truth_area)
-    metrics += found
-    if mesh_area and pano_area:
-        metrics.append(
-            Metric(
-                "surface.panorama_mesh_ratio",
-                pano_area / mesh_area,
-                "1",
-                {"paper": "001 reports 1.87 (copper) and 1.05 (box section)"},
+        aligned = sim is not None
+        if sim is None:
+            log.warning("%s: fewer than 3 poses, no alignment to the truth", outputs.label)
+    s_range = traversed_range(truth)
+    truth_area = wall_area(np.array(truth.centreline["s"]), truth.perimeters(), *s_range)
+    metrics.append(Metric("surface.truth_area", truth_area, {"s_range_m": list(s_range)}))
+    scored = Scored(metrics, s_range=s_range, tau=truth.tolerance())
+    recon = outputs.surface
+    if aligned and outputs.fit is not None and sim is not None:
+        metrics += fit_metrics(truth, outputs.fit, sim)
+    if aligned and recon is not None:
+        if recon.kind == "mesh":
+            metrics += mesh_metrics(truth, recon, sim, in_metres(outputs, sim), s_range)
+        found, scored.geometry = geometry_metrics(truth, recon, sim, outputs.metric, s_range)
+        metrics += found
+    if outputs.panorama is not None:
+        found, scored.displacement = panorama_metrics(truth, outputs.panorama, s_range)
+        if floor is not None:
+            floor_found = (
+                floor if isinstance(floor, str) else panorama_metrics(truth, floor, s_range)[0]
             )
-        )
-    metrics += cost_metrics(run_json)
+            with_floor(found, floor_found)
+        metrics += found
+    areas = {m.name: m.value for m in metrics}
+    if areas.get("surface.mesh_area") and areas.get("surface.panorama_area"):
+        ratio = areas["surface.panorama_area"] / areas["surface.mesh_area"]
+        metrics.append(Metric("surface.panorama_mesh_ratio", ratio))
+    if outputs.cost is not None:
+        metrics += cost_metrics(outputs.cost)
+    return scored
+
+
+def scores_json(dataset, outputs: Outputs, scored: Scored) -> dict[str, Any]:
+    """scores.json's content (DESIGN.md)."""
     return {
         "dataset": str(dataset),
-        "run": str(run),
-        "method": run_json.get("method"),
-        "status": run_json.get("status"),
-        "metrics": [m.to_json() for m in metrics],
+        "run": outputs.label,
+        "method": outputs.method,
+        "status": outputs.status,
+        "metrics": [m.to_json() for m in scored.metrics],
     }
 
 
-def write_scores(path: Path, scores: dict[str, Any]) -> None:
-    from pipeline.fileio import write_json
+# --------------------------------------------------------------------------- entry points
 
-    write_json(path, scores)
+
+def score_run(dataset, run, floor: bool = False) -> tuple[dict[str, Any], Scored, Truth]:
+    """A run folder against its dataset: (scores.json content, the score, the truth). With
+    `floor`, the displacement metrics also carry their truth-pose floor."""
+    from .floor import FloorUnavailable, truth_pose_panorama
+    from .outputs import load_run
+    from .truth import load_truth
+
+    truth = load_truth(dataset)
+    outputs = load_run(dataset, run)
+    floor_pano: Panorama | str | None = None
+    if floor and outputs.panorama is not None:
+        try:
+            floor_pano = truth_pose_panorama(truth, run)
+        except FloorUnavailable as exc:
+            floor_pano = str(exc)
+    scored = score(truth, outputs, floor_pano)
+    return scores_json(dataset, outputs, scored), scored, truth
+
+
+def score_files(dataset, **files: Any) -> tuple[dict[str, Any], Scored, Truth]:
+    """Another tool's files (bench.outputs.load_files's arguments) against a dataset."""
+    from .outputs import load_files
+    from .truth import load_truth
+
+    truth = load_truth(dataset)
+    outputs = load_files(dataset, truth, **files)
+    scored = score(truth, outputs)
+    log.info("scored %s: %d metrics", outputs.label, len(scored.metrics))
+    return scores_json(dataset, outputs, scored), scored, truth

@@ -29,13 +29,17 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from formats.errors import BoreBenchError
+from formats.layout import RUN
+from formats.versions import git_commit
+
 log = logging.getLogger(__name__)
 
 BOREBENCH = Path(sys.executable).with_name("borebench")
 DIE_WITH_PARENT = "BOREBENCH_DIE_WITH_PARENT"  # the parent's pid, for the CLI
 
 
-class SweepError(ValueError):
+class SweepError(BoreBenchError):
     """A matrix or sweep set-up that cannot run; one line naming the file or address."""
 
 
@@ -67,7 +71,7 @@ class Matrix(BaseModel):
 
 def load_matrix(path: Path) -> Matrix:
     """Read and check a matrix TOML: unknown keys, scenes or methods name the field."""
-    from pipeline.runner import METHODS
+    from pipeline.methods import METHODS
     from sim.spec import SpecError, format_validation_error, resolve_scene_path
 
     path = Path(path)
@@ -249,8 +253,8 @@ def run_job(job: Job, sweep_dir: str) -> dict[str, Any]:
     if ok:
         ok, reason, killed = _step(["score", str(dataset), str(run)], deadline, log_file)
         if ok:
-            scores = json.loads((run / "scores.json").read_text())
-    run_json = _read_json(run / "run.json")
+            scores = json.loads((run / RUN.scores).read_text())
+    run_json = _read_json(run / RUN.run)
     if ok and run_json.get("status") != "complete":
         ok, reason = False, f"run {run_json.get('status')}: {run_json.get('reason')}"
     record.update(
@@ -286,26 +290,6 @@ class Progress:
     done: int = 0
     failed: int = 0
     running: int = 0
-    started: float = field(default_factory=time.monotonic)
-
-    def eta_s(self) -> float | None:
-        finished = self.done + self.failed
-        left = self.total - self.skipped - finished
-        if not finished:
-            return None
-        return (time.monotonic() - self.started) / finished * left
-
-
-def git_commit() -> str | None:
-    """The BoreBench source's commit, when it runs from a git checkout."""
-    root = Path(__file__).resolve().parent.parent
-    try:
-        out = subprocess.run(
-            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True
-        )
-    except OSError:
-        return None
-    return out.stdout.strip() or None
 
 
 def run_sweep(

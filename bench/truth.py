@@ -1,53 +1,24 @@
-"""Reading a dataset's truth/ (and identifying the dataset a run was made from)."""
+"""A dataset's truth/, loaded for scoring."""
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-
-class ScoreError(ValueError):
-    """Something a user gave `borebench score` that cannot be scored; one line."""
-
-
-def _json(path: Path, what: str):
-    if not path.is_file():
-        raise ScoreError(f"{path}: missing (expected {what})")
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ScoreError(f"{path}: not valid JSON ({exc}); expected {what}") from None
+from formats.centreline import read_centreline
+from formats.errors import BoreBenchError, InputError
+from formats.files import read_json_object
+from formats.grid import read_grid
+from formats.images import read_png
+from formats.layout import DATASET
+from formats.tum import read_tum
 
 
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices of unit quaternions (x, y, z, w), shape (N, 3, 3)."""
-    x, y, z, w = np.asarray(q, float).T
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        axis=1,
-    )
-
-
-def read_tum(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(timestamps, world_from_cam 4 × 4 poses) from a TUM trajectory file."""
-    try:
-        data = np.loadtxt(path, comments="#", ndmin=2)
-    except (OSError, ValueError) as exc:
-        raise ScoreError(f"{path}: not a TUM trajectory ({exc})") from None
-    if data.shape[1] != 8:
-        raise ScoreError(f"{path}: expected 8 columns 'timestamp tx ty tz qx qy qz qw'")
-    poses = np.tile(np.eye(4), (len(data), 1, 1))
-    poses[:, :3, :3] = quat_to_matrix(data[:, 4:8] / np.linalg.norm(data[:, 4:8], axis=1)[:, None])
-    poses[:, :3, 3] = data[:, 1:4]
-    return data[:, 0], poses
+class ScoreError(BoreBenchError):
+    """Something given to `borebench score` that cannot be scored; one line."""
 
 
 @dataclass
@@ -112,31 +83,34 @@ class Truth:
         return out / np.linalg.norm(out, axis=-1, keepdims=True)
 
     def atlas(self) -> np.ndarray:
-        from pipeline.fileio import read_image
-
-        return read_image(self.root / "atlas.png")
+        return read_png(self.root / DATASET.atlas)
 
     def surface(self) -> tuple[np.ndarray, np.ndarray]:
         import open3d as o3d
 
-        mesh = o3d.io.read_triangle_mesh(str(self.root / "surface.ply"))
+        mesh = o3d.io.read_triangle_mesh(str(self.root / DATASET.surface))
         return np.asarray(mesh.vertices), np.asarray(mesh.triangles)
 
 
 def load_truth(dataset: Path) -> Truth:
-    root = Path(dataset) / "truth"
+    root = Path(dataset) / DATASET.truth
     if not root.is_dir():
         raise ScoreError(f"{dataset}: no truth/ folder (only a simulated dataset can be scored)")
-    times, poses = read_tum(root / "trajectory.tum")
-    defects = _json(root / "defects.json", "the dataset's defects")
-    meta = Path(dataset) / "metadata.json"
-    spec = json.loads(meta.read_text()).get("spec", {}) if meta.is_file() else {}
+    try:
+        times, poses, _ = read_tum(root / DATASET.trajectory)
+        defects = read_json_object(root / DATASET.defects, "the dataset's defects")
+        meta = Path(dataset) / DATASET.metadata
+        spec = read_json_object(meta, "metadata.json").get("spec") or {} if meta.is_file() else {}
+        centreline = read_centreline(root / DATASET.centreline)
+        atlas = read_grid(root / DATASET.atlas_grid, "the atlas pixel mapping")[1]
+    except InputError as exc:
+        raise ScoreError(str(exc)) from None
     return Truth(
         root,
         times,
         poses,
-        _json(root / "centreline.json", "the dataset's centreline"),
-        _json(root / "atlas.json", "the atlas pixel mapping"),
+        centreline,
+        atlas,
         defects.get("defects", []),
         _length(spec.get("tolerance"), meta),
     )

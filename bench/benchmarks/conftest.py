@@ -7,6 +7,20 @@ added to the JSON report under "ratios" and printed at the end.
 
 from __future__ import annotations
 
+import pytest
+
+
+@pytest.fixture
+def per_second(benchmark):
+    """Record `extra_info[key] = count / mean time` once the benchmark ran; nothing when
+    benchmarks are disabled (a smoke run: pytest-benchmark keeps no stats then)."""
+
+    def record(key: str, count: float) -> None:
+        if benchmark.stats is not None:
+            benchmark.extra_info[key] = count / benchmark.stats.stats.mean
+
+    return record
+
 
 def ratios(benchmarks) -> dict[str, float]:
     parts: dict[str, dict[str, float]] = {}

@@ -46,7 +46,7 @@ def models():
 
 @pytest.mark.parametrize("sensor", ["ours", "builtin-perspective"])
 @pytest.mark.parametrize("case", list(CASES))
-def test_render_throughput(benchmark, models, case, sensor):
+def test_render_throughput(benchmark, per_second, models, case, sensor):
     from sim.mitsuba_scene import MitsubaScene
     from sim.motion import frame_times
 
@@ -62,6 +62,6 @@ def test_render_throughput(benchmark, models, case, sensor):
     assert image.shape == (cam.height, cam.width, 3) and math.isfinite(float(image.mean()))
     samples = cam.width * cam.height * SPP
     benchmark.extra_info.update(pixels=cam.width * cam.height, spp=SPP)
-    benchmark.extra_info["msamples_per_s"] = samples / benchmark.stats.stats.mean / 1e6
+    per_second("msamples_per_s", samples / 1e6)
     benchmark.extra_info["ratio"] = f"{case}: time ours / built-in perspective"
     benchmark.extra_info["role"] = "numerator" if sensor == "ours" else "denominator"

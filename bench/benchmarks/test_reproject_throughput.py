@@ -17,7 +17,7 @@ from pipeline.reproject import (
 )
 
 
-def test_equirect_to_nine_views_throughput(benchmark):
+def test_equirect_to_nine_views_throughput(benchmark, per_second):
     pano = pycolmap.Camera(model="EQUIRECTANGULAR", width=3840, height=1920, params=[3840, 1920])
     views = nine_views(resolve_scheme(confs["paper"], "transverse", "rope"))
     # 000 made 1024 px views of its 5.7K video.
@@ -25,4 +25,4 @@ def test_equirect_to_nine_views_throughput(benchmark):
     image = np.random.default_rng(0).integers(0, 255, (1920, 3840, 3), dtype=np.uint8)
     out = benchmark(equirect_to_views, image, remap_tables(maps))
     assert len(out) == 9 and all(v.shape == (1024, 1024, 3) for v in out.values())
-    benchmark.extra_info["panoramas_per_s"] = 1.0 / benchmark.stats.stats.mean
+    per_second("panoramas_per_s", 1.0)

@@ -41,7 +41,7 @@ def setup():
     return camera, frames, poses, model
 
 
-def test_unwrap_and_stitch_throughput(benchmark, setup):
+def test_unwrap_and_stitch_throughput(benchmark, setup, per_second):
     camera, frames, poses, model = setup
     width = int(round(2 * math.pi * R * PX))
 
@@ -56,5 +56,5 @@ def test_unwrap_and_stitch_throughput(benchmark, setup):
     pano, covered = benchmark.pedantic(run, rounds=3, iterations=1)
     assert covered.mean() > 0.5
     benchmark.extra_info["frames"] = FRAMES
-    benchmark.extra_info["frames_per_s"] = FRAMES / benchmark.stats.stats.mean
+    per_second("frames_per_s", FRAMES)
     benchmark.extra_info["strip_px"] = int(AHEAD * PX) * width

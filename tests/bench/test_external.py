@@ -1,5 +1,6 @@
-"""Scoring other tools' outputs (bench.external) and exporting datasets for them (bench.export),
-on the tiny preset (read only) with inputs of known error built in tmp_path."""
+"""Scoring other tools' outputs (bench.outputs.load_files through the one scorer) and
+exporting datasets for them (bench.export), on the tiny preset (read only) with inputs of
+known error built in tmp_path."""
 
 from __future__ import annotations
 
@@ -10,9 +11,10 @@ import numpy as np
 import pytest
 
 import pipeline  # noqa: F401  (OpenCV before pycolmap)
-from bench.export import ExportError, export_dataset
-from bench.external import ExternalError, score_external
+from bench.export import export_dataset
+from bench.score import score_files
 from bench.truth import ScoreError, load_truth
+from formats.errors import InputError
 
 TINY = Path()  # the rendered `tiny` dataset, set by _tiny below
 
@@ -21,6 +23,10 @@ TINY = Path()  # the rendered `tiny` dataset, set by _tiny below
 def _tiny(tiny_dataset):
     global TINY
     TINY = tiny_dataset
+
+
+def score_external(dataset: Path, **files) -> dict:
+    return score_files(dataset, **files)[0]
 
 
 def values(scores: dict) -> dict[str, float]:
@@ -252,15 +258,15 @@ def test_export_refusals(tmp_path):
     bare = tmp_path / "bare"
     bare.mkdir()
     (bare / "observed").symlink_to(TINY / "observed")
-    with pytest.raises(ExportError, match="no truth/trajectory.tum") as err:
+    with pytest.raises(InputError, match="no truth/trajectory.tum") as err:
         export_dataset(bare, "tum", tmp_path / "t")
     assert str(bare) in str(err.value) and "\n" not in str(err.value)
-    with pytest.raises(ExportError, match="expected one of colmap, images, tum"):
+    with pytest.raises(InputError, match="expected one of colmap, images, tum"):
         export_dataset(TINY, "nerf", tmp_path / "n")
     full = tmp_path / "full"
     full.mkdir()
     (full / "keep.txt").write_text("mine")
-    with pytest.raises(ExportError, match="exists"):
+    with pytest.raises(InputError, match="exists"):
         export_dataset(TINY, "tum", full)
     assert (full / "keep.txt").read_text() == "mine"
     export_dataset(TINY, "tum", full, overwrite=True)
@@ -313,14 +319,14 @@ def bad_inputs(tmp_path: Path) -> dict[str, tuple[dict, Path, str]]:
 )
 def test_bad_inputs_are_one_line_naming_the_file(tmp_path, case):
     kwargs, path, words = bad_inputs(tmp_path)[case]
-    with pytest.raises(ExternalError) as err:
+    with pytest.raises(ScoreError) as err:
         score_external(TINY, **kwargs)
     message = str(err.value)
     assert message.startswith(f"{path}: ") and words in message and "\n" not in message
 
 
 def test_nothing_to_score_and_no_truth(tmp_path):
-    with pytest.raises(ExternalError, match="nothing to score"):
+    with pytest.raises(ScoreError, match="nothing to score"):
         score_external(TINY)
     with pytest.raises(ScoreError, match="no truth/"):
         score_external(tmp_path, trajectory=TINY / "truth" / "trajectory.tum")

@@ -9,7 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from bench.geometry import Surface, geometry_scores, wall_grid, write_heatmap
+from bench.geometry import Surface, geometry_scores
+from bench.heatmaps import geometry_image, wall_grid
 from bench.metrics.trajectory import Similarity
 from bench.score import traversed_range, truth_wall_points
 from bench.truth import load_truth
@@ -39,7 +40,7 @@ def samples(truth, setup):
 
 
 def values(result) -> dict[str, float]:
-    return {m["name"]: m["value"] for m in result.metrics}
+    return {m.name: m.value for m in result.metrics}
 
 
 def rotation_z(deg: float) -> np.ndarray:
@@ -71,7 +72,7 @@ def test_icp_undoes_a_small_rigid_misalignment(truth, setup, samples):
     assert plain["geometry.accuracy_median"] > 5e-5
     assert fixed["geometry.accuracy_median"] < 0.2 * plain["geometry.accuracy_median"]
     assert fixed["geometry.fscore"] > 0.99
-    icp = result.metrics[0]["params"]
+    icp = result.metrics[0].params
     assert icp["alignment"].endswith("ICP at τ")
     assert icp["icp_rotation_deg"] == pytest.approx(0.3, abs=0.1)
 
@@ -82,7 +83,7 @@ def test_a_missing_quarter_of_the_wall_costs_a_quarter_of_the_recall(truth, setu
     kept = Surface(samples[(theta >= math.pi / 2)])  # 90° of 360° removed
     r = values(geometry_scores(truth, kept, wall, None, tau, icp=False))
     assert r["geometry.recall"] == pytest.approx(0.75, abs=0.03)
-    assert r["geometry.completeness"] == r["geometry.recall"]
+    assert "geometry.completeness" not in r  # an alias of recall: one number, one name
     assert r["geometry.precision"] > 0.99
     assert r["geometry.fscore"] == pytest.approx(2 * 0.75 / 1.75, abs=0.03)
 
@@ -104,9 +105,7 @@ def test_points_pushed_off_the_wall_lower_precision_and_sign_the_deviation(truth
     assert r["geometry.accuracy_mean"] == pytest.approx(1.5 * tau, rel=0.05)
 
 
-def test_the_heatmap_shows_the_missing_quarter(tmp_path, truth, setup, samples):
-    from pipeline.fileio import read_image
-
+def test_the_heatmap_shows_the_missing_quarter(truth, setup, samples):
     tau, s_range, wall, v, t = setup
     theta = truth.theta_of(samples)
     result = geometry_scores(
@@ -115,8 +114,7 @@ def test_the_heatmap_shows_the_missing_quarter(tmp_path, truth, setup, samples):
     grid = wall_grid(truth, result.wall, result.completeness, s_range, (20, 36))
     assert np.nanmean(grid[:, :9]) > 3 * tau  # θ in [0, 90°): far from anything
     assert np.nanmean(grid[:, 9:]) < 0.4 * tau  # points every τ/2: about τ/4 apart
-    write_heatmap(tmp_path / "h.png", truth, result, s_range, tau)
-    image = read_image(tmp_path / "h.png")
+    image = geometry_image(truth, result, s_range, tau)
     half = image.shape[1] // 2
     left = image[:, :half].astype(float).mean(2)
     q = left.shape[1] // 4

@@ -150,3 +150,49 @@ def test_bad_observed_input_is_one_line(tiny_run, tmp_path, break_it, message):
     assert result.returncode == 1
     assert message in result.stderr, result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_a_run_and_its_outputs_as_files_get_the_same_scores(tiny_run, tmp_path):
+    """One scorer: the run's trajectory (its COLMAP model, then as TUM), mesh and panorama
+    scored as another tool's files give the run's own metrics."""
+    import numpy as np
+
+    from formats.tum import write_tum
+    from pipeline.colmap_model import poses_by_name, read_model
+
+    out, _ = tiny_run
+    run, dataset = out / "run", out / "dataset"
+    own_metrics = json.loads((run / "scores.json").read_text())["metrics"]
+    own = {m["name"]: m["value"] for m in own_metrics}
+    own_params = {m["name"]: m["params"] for m in own_metrics}
+    given = json.loads((run / "sfm.json").read_text())["frames"]
+    files = ["--cloud", str(run / "mesh.ply"), "--panorama", str(run / "panorama.png")]
+    files += ["--given-frames", str(given), "--metric-scale"]
+    poses = poses_by_name(read_model(run / "sparse"))
+    rate = json.loads((dataset / "observed" / "inspection.json").read_text())["frame_rate_hz"]
+    tum = tmp_path / "t.tum"
+    write_tum(tum, np.array([int(n[:6]) / rate for n in poses]), np.array(list(poses.values())))
+    for trajectory, exact in ((run / "sparse", True), (tum, False)):
+        target = tmp_path / f"scored-{trajectory.suffix or 'model'}" / "scores.json"
+        result = borebench(
+            "score", str(dataset), "--trajectory", str(trajectory), *files, "-o", str(target)
+        )
+        assert result.returncode == 0, result.stderr[-2000:]
+        their_metrics = json.loads(target.read_text())["metrics"]
+        theirs = {m["name"]: m["value"] for m in their_metrics}
+        # A run also has its fit and its cost, which files from another tool do not carry.
+        expected = {k for k in own if not k.startswith(("cost.", "fit."))}
+        assert set(theirs) == expected
+        for name in expected - {n for n in expected if n.startswith("geometry.")}:
+            # The TUM text rounds the poses to nanometres.
+            assert theirs[name] == pytest.approx(own[name], rel=0 if exact else 1e-6), name
+        # Open3D's multi-threaded ICP is not bitwise repeatable (its transform moves by some
+        # 10 µm between two calls on the same clouds here), so geometry values are compared
+        # loosely; how they were made must be the same to the letter.
+        for m in their_metrics:
+            if m["name"].startswith("geometry."):
+                assert m["value"] == pytest.approx(own[m["name"]], rel=2e-2, abs=1e-6)
+                for key in ("points", "kind", "alignment", "tau_m", "wall_points", "source"):
+                    assert m["params"].get(key) == own_params[m["name"]].get(key), key
+        for heatmap in ("panorama_displacement.png", "geometry_heatmap.png"):
+            assert (target.parent / heatmap).is_file()
