@@ -1,4 +1,6 @@
-"""DESIGN.md: pipeline imports neither sim nor bench; sim imports neither pipeline nor bench."""
+"""DESIGN.md's import rules, checked on the parsed source: pipeline imports neither sim nor
+bench; sim imports neither pipeline nor bench; formats imports none of the three; stages
+never import each other; and no module of the tree takes part in an import cycle."""
 
 from __future__ import annotations
 
@@ -8,18 +10,51 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-FORBIDDEN = {"pipeline": {"sim", "bench"}, "sim": {"pipeline", "bench"}}
+PACKAGES = ("formats", "sim", "pipeline", "bench")
+FORBIDDEN = {
+    "pipeline": {"sim", "bench"},
+    "sim": {"pipeline", "bench"},
+    "formats": {"sim", "pipeline", "bench"},
+}
 
 
-def imported_packages(path: Path) -> set[str]:
-    tree = ast.parse(path.read_text(), filename=str(path))
-    names = set()
-    for node in ast.walk(tree):
+def module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def is_package(name: str) -> bool:
+    return (ROOT / Path(*name.split(".")) / "__init__.py").is_file()
+
+
+def is_module(name: str) -> bool:
+    return is_package(name) or (ROOT / Path(*name.split("."))).with_suffix(".py").is_file()
+
+
+def imports_of(path: Path) -> set[str]:
+    """Modules of the tree that a file imports (anywhere in it: lazy imports count), and
+    the top-level names of everything else it imports."""
+    here = module_name(path)
+    package = here if path.name == "__init__.py" else here.rpartition(".")[0]
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
         if isinstance(node, ast.Import):
-            names |= {alias.name.split(".")[0] for alias in node.names}
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            names.add(node.module.split(".")[0])
-    return names
+            out |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(base)
+                module = f"{base}.{node.module}" if node.module else base
+            else:
+                module = node.module
+            for alias in node.names:
+                sub = f"{module}.{alias.name}"
+                out.add(sub if is_module(sub) else module)
+    return out
+
+
+def tree_files() -> list[Path]:
+    return sorted(f for p in PACKAGES for f in (ROOT / p).rglob("*.py"))
 
 
 @pytest.mark.parametrize("package", sorted(FORBIDDEN))
@@ -27,7 +62,10 @@ def test_import_rule(package):
     files = sorted((ROOT / package).rglob("*.py"))
     assert files, f"{package}/ has no Python files"
     bad = {
-        str(f.relative_to(ROOT)): sorted(imported_packages(f) & FORBIDDEN[package]) for f in files
+        str(f.relative_to(ROOT)): sorted(
+            {name.split(".")[0] for name in imports_of(f)} & FORBIDDEN[package]
+        )
+        for f in files
     }
     assert {k: v for k, v in bad.items() if v} == {}
 
@@ -35,3 +73,79 @@ def test_import_rule(package):
 def test_pipeline_reads_no_truth():
     for f in (ROOT / "pipeline").rglob("*.py"):
         assert "truth/" not in f.read_text(), f"{f} mentions truth/"
+
+
+def stage_modules() -> set[str]:
+    """pipeline modules that declare a stage (NAME, INPUTS, OUTPUTS and main)."""
+    found = set()
+    for f in (ROOT / "pipeline").glob("*.py"):
+        tree = ast.parse(f.read_text())
+        names = {
+            t.id
+            for n in tree.body
+            if isinstance(n, ast.Assign)
+            for t in n.targets
+            if isinstance(t, ast.Name)
+        }
+        names |= {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
+        if {"NAME", "INPUTS", "OUTPUTS", "main"} <= names:
+            found.add(module_name(f))
+    return found
+
+
+def test_stages_never_import_each_other():
+    stages = stage_modules()
+    assert {"pipeline.frames", "pipeline.sfm", "pipeline.unwrap", "pipeline.fuse"} <= stages
+    bad = {
+        s: sorted(imports_of(ROOT / Path(*s.split(".")).with_suffix(".py")) & stages)
+        for s in stages
+    }
+    assert {k: v for k, v in bad.items() if v} == {}
+
+
+def import_graph() -> dict[str, set[str]]:
+    ours = {module_name(f) for f in tree_files()}
+    return {module_name(f): imports_of(f) & ours - {module_name(f)} for f in tree_files()}
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                out.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_the_cycle_finder_finds_a_cycle():
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_no_import_cycles_anywhere_in_the_tree():
+    graph = import_graph()
+    assert "bench.cli" in graph and "formats.files" in graph["pipeline.frames"]
+    assert cycles(graph) == []
