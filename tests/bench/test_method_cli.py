@@ -184,8 +184,10 @@ def test_a_run_and_its_outputs_as_files_get_the_same_scores(tiny_run, tmp_path):
         expected = {k for k in own if not k.startswith(("cost.", "fit."))}
         assert set(theirs) == expected
         for name in expected - {n for n in expected if n.startswith("geometry.")}:
-            # The TUM text rounds the poses to nanometres.
-            assert theirs[name] == pytest.approx(own[name], rel=0 if exact else 1e-6), name
+            # The TUM text rounds positions and quaternions to 1e-9, which moves values near
+            # zero (a scale error of 1e-3) by a few 1e-9 absolute.
+            tolerance = {"rel": 0} if exact else {"rel": 1e-6, "abs": 1e-7}
+            assert theirs[name] == pytest.approx(own[name], **tolerance), name
         # Open3D's multi-threaded ICP is not bitwise repeatable (its transform moves by some
         # 10 µm between two calls on the same clouds here), so geometry values are compared
         # loosely; how they were made must be the same to the letter.
