@@ -14,6 +14,8 @@ class DatasetLayout:
     video: str = "video.mp4"
     camera: str = "camera.json"
     inspection: str = "inspection.json"
+    laser: str = "laser.json"  # also in truth/: the actual geometry
+    calibration: str = "calibration"
     # in truth/
     trajectory: str = "trajectory.tum"
     model: str = "model"
@@ -25,6 +27,7 @@ class DatasetLayout:
     defects: str = "defects.json"
     exposure: str = "exposure.json"
     depth: str = "depth"
+    stripes: str = "stripes"  # per frame NNNNNN.npz: the lit curve in 3D and in the image
 
 
 @dataclass(frozen=True)
