@@ -15,6 +15,7 @@ class DatasetLayout:
     camera: str = "camera.json"
     inspection: str = "inspection.json"
     laser: str = "laser.json"  # also in truth/: the actual geometry
+    steps: str = "steps.json"  # a stepping robot's positions, one per frame
     calibration: str = "calibration"
     # in truth/
     trajectory: str = "trajectory.tum"

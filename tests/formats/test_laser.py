@@ -62,3 +62,18 @@ def test_stripe_round_trip_and_missing_file(tmp_path):
     assert back["visible"].dtype == bool and back["visible"].sum() == 4
     with pytest.raises(InputError, match="missing"):
         read_stripe(tmp_path / "000004.npz")
+
+
+def test_robot_steps_round_trip_and_bad_fields(tmp_path):
+    from formats.steps import Steps, read_steps, write_steps
+
+    path = tmp_path / "steps.json"
+    write_steps(path, Steps(0.0005, np.arange(4) * 0.0005))
+    back = read_steps(path)
+    assert back.step_m == 0.0005 and back.positions_m.tolist() == [0, 0.0005, 0.001, 0.0015]
+    path.write_text(json.dumps({"step_m": 0.0005, "positions_m": []}))
+    with pytest.raises(InputError, match="field 'positions_m'"):
+        read_steps(path)
+    path.write_text(json.dumps({"step_m": "0.5 mm", "positions_m": [0]}))
+    with pytest.raises(InputError, match="field 'step_m'"):
+        read_steps(path)
