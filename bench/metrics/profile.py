@@ -1,0 +1,128 @@
+"""Laser-profile metrics: GOM-style deviations, ring diameter and ovality, stripe extraction
+and laser calibration errors. Pure functions on arrays; no file I/O.
+
+GOM Inspect reports four statistics of the signed distances between two models: mean,
+maximum, minimum and sigma (002's comparison table). The ring's own size is measured by
+one fit, the same for the truth's lit curve and for the method's profile points, so a
+dent or a hole biases both alike and the difference is the method's error.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def signed_deviation(
+    points: np.ndarray, closest: np.ndarray, axis_points: np.ndarray
+) -> np.ndarray:
+    """Distance of each point from its closest point on the wall, positive outside the wall
+    (farther from the pipe's axis than the wall is), negative inside."""
+    outward = closest - axis_points
+    outward /= np.maximum(np.linalg.norm(outward, axis=1, keepdims=True), 1e-12)
+    return ((points - closest) * outward).sum(1)
+
+
+def gom_statistics(signed: np.ndarray) -> dict[str, float]:
+    """Mean absolute, signed mean, max, min and sigma of signed deviations (m)."""
+    if len(signed) == 0:
+        return {}
+    return {
+        "mean_abs": float(np.abs(signed).mean()),
+        "mean": float(signed.mean()),
+        "max": float(signed.max()),
+        "min": float(signed.min()),
+        "sigma": float(signed.std()),
+        "points": int(len(signed)),
+    }
+
+
+def plane_coordinates(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(2-D coordinates in the best-fit plane, the plane's origin, its unit normal)."""
+    origin = points.mean(0)
+    _, _, vt = np.linalg.svd(points - origin, full_matrices=False)
+    return (points - origin) @ vt[:2].T, origin, vt[2]
+
+
+def fit_circle(xy: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares (Kåsa) circle: centre and radius."""
+    a = np.column_stack([2 * xy, np.ones(len(xy))])
+    b = (xy**2).sum(1)
+    (cx, cy, c), *_ = np.linalg.lstsq(a, b, rcond=None)
+    return np.array([cx, cy]), float(math.sqrt(c + cx**2 + cy**2))
+
+
+def fit_ellipse_axes(xy: np.ndarray) -> tuple[float, float]:
+    """Full major and minor axis lengths of the least-squares conic through the points
+    (a general conic normalised by its constant term: fine for rings around the origin)."""
+    centre, _ = fit_circle(xy)
+    x, y = (xy - centre).T
+    design = np.column_stack([x * x, x * y, y * y, x, y])
+    (a, b, c, d, e), *_ = np.linalg.lstsq(design, np.ones(len(x)), rcond=None)
+    m = np.array([[a, b / 2], [b / 2, c]])
+    # Centre of the conic, then its value there gives the scale of the quadratic form.
+    x0 = np.linalg.solve(2 * m, -np.array([d, e]))
+    k = 1 + x0 @ m @ x0
+    eig = np.linalg.eigvalsh(m / k)
+    if np.any(eig <= 0):
+        raise ValueError("the points do not lie on an ellipse")
+    semi = 1 / np.sqrt(eig)
+    return float(2 * semi.max()), float(2 * semi.min())
+
+
+def ring_size(points: np.ndarray) -> dict[str, float]:
+    """Diameter (of the least-squares circle) and ovality ((Dmax − Dmin) / Dmean of the
+    ellipse) of one ring of 3-D points lying near a plane."""
+    xy, _, _ = plane_coordinates(points)
+    _, radius = fit_circle(xy)
+    major, minor = fit_ellipse_axes(xy)
+    return {"diameter": 2 * radius, "ovality": (major - minor) / ((major + minor) / 2)}
+
+
+def distance_to_polyline(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
+    """Distance of each 2-D point to a polyline (its consecutive vertices joined)."""
+    if len(polyline) < 2 or len(points) == 0:
+        return np.full(len(points), np.nan)
+    a, b = polyline[:-1], polyline[1:]
+    ab = b - a
+    length2 = np.maximum((ab**2).sum(1), 1e-18)
+    out = np.empty(len(points))
+    for start in range(0, len(points), 512):  # bounded memory: points × segments
+        p = points[start : start + 512, None, :]
+        t = np.clip(((p - a) * ab).sum(2) / length2, 0, 1)
+        foot = a + t[..., None] * ab
+        out[start : start + 512] = np.sqrt(((p - foot) ** 2).sum(2)).min(1)
+    return out
+
+
+def visible_runs(pixels: np.ndarray, visible: np.ndarray, max_gap_px: float) -> list[np.ndarray]:
+    """The truth curve's visible stretches as polylines, cut where it is hidden or jumps
+    (an occluding edge), so that no segment bridges a gap."""
+    runs, current = [], []
+    for p, v in zip(pixels, visible, strict=True):
+        if v and (not current or np.hypot(*(p - current[-1])) <= max_gap_px):
+            current.append(p)
+            continue
+        if len(current) >= 2:
+            runs.append(np.array(current))
+        current = [p] if v else []
+    if len(current) >= 2:
+        runs.append(np.array(current))
+    return runs
+
+
+def extraction_errors(
+    found: np.ndarray, truth_pixels: np.ndarray, truth_visible: np.ndarray, max_gap_px: float = 8
+) -> np.ndarray:
+    """Distance (px) of each extracted stripe pixel to the truth stripe's projection."""
+    runs = visible_runs(truth_pixels, truth_visible, max_gap_px)
+    if not runs or len(found) == 0:
+        return np.full(len(found), np.nan)
+    return np.min([distance_to_polyline(found, run) for run in runs], axis=0)
+
+
+def axis_angle(a: np.ndarray, b: np.ndarray) -> float:
+    """Angle between two directions (rad)."""
+    c = float(np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b)))
+    return math.acos(max(-1.0, min(1.0, c)))
