@@ -27,6 +27,7 @@ DISPLAY: dict[str, tuple[float, str]] = {
     "B": (1e-6, "MB"),
     "m/m": (1e3, "mm/m"),
     "s": (1.0, "s"),
+    "px": (1.0, "px"),
     "1": (1.0, ""),
 }
 
@@ -41,6 +42,7 @@ DISPLACEMENT_WINDOW = (
     "best global (s, θ) shift removed"
 )
 ALIGNED = "after the Sim(3) of the camera centres and ICP at τ"
+PROFILE_ALIGNED = "rigid motion of the poses (centres and orientations), then ICP at τ (best fit)"
 
 
 class UnknownMetric(BoreBenchError):
@@ -279,16 +281,97 @@ METRICS: tuple[MetricInfo, ...] = (
     ),
     # laser profiles
     _m(
+        "profile.usable_fraction",
+        "1",
+        "higher",
+        "Frames whose laser ring the method extracted and triangulated (002: a usable ring).",
+        label="usable rings",
+    ),
+    _m(
+        "profile.extraction_error_median",
+        "px",
+        "lower",
+        "Median distance of the extracted stripe pixels from the truth stripe's projection.",
+        window="visible stretches of truth/stripes, per usable frame",
+    ),
+    _m(
+        "profile.extraction_error_p95",
+        "px",
+        "lower",
+        "95th percentile of the extracted stripe pixels' distance from the truth projection.",
+        window="visible stretches of truth/stripes, per usable frame",
+    ),
+    _m(
         "profile.error_mean",
         "m",
         "lower",
-        "Mean distance of the laser profiles' points from the true wall.",
+        "Mean absolute distance of the placed rings' points from the true wall (the signed "
+        "mean, GOM's 'mean distance', is in params).",
+        window=PROFILE_ALIGNED,
+        label="profile error",
+        trend=True,
     ),
     _m(
         "profile.error_sigma",
         "m",
         "lower",
-        "Standard deviation of the laser profiles' distances from the true wall.",
+        "Standard deviation of the placed rings' signed distances from the true wall (GOM's "
+        "sigma).",
+        window=PROFILE_ALIGNED,
+    ),
+    _m(
+        "profile.deviation_max",
+        "m",
+        "zero",
+        "Largest signed distance of a ring point from the true wall, + outside it (GOM max).",
+        window=PROFILE_ALIGNED,
+    ),
+    _m(
+        "profile.deviation_min",
+        "m",
+        "zero",
+        "Smallest signed distance of a ring point from the true wall, − inside it (GOM min).",
+        window=PROFILE_ALIGNED,
+    ),
+    _m(
+        "profile.diameter_error",
+        "m",
+        "lower",
+        "Median absolute error of the rings' diameters (least-squares circle), against the "
+        "same fit of the truth's lit curve in the same frame.",
+        label="ring diameter error",
+    ),
+    _m(
+        "profile.ovality_error",
+        "1",
+        "lower",
+        "Median absolute error of the rings' ovality, (Dmax − Dmin) / Dmean of a conic fit, "
+        "against the same fit of the truth's lit curve.",
+    ),
+    _m(
+        "profile.calibration_baseline_error",
+        "m",
+        "lower",
+        "Error of the laser's baseline (apex ahead of the lens) the method triangulated with.",
+    ),
+    _m(
+        "profile.calibration_tilt_error",
+        "rad",
+        "lower",
+        "Angle between the laser axis the method used and the true one (pitch and yaw).",
+    ),
+    _m(
+        "profile.calibration_opening_error",
+        "rad",
+        "lower",
+        "Error of the laser cone's opening angle α the method used.",
+    ),
+    _m(
+        "profile.calibration_offset_error",
+        "m",
+        "lower",
+        "Error of the laser apex's offset from the optical axis (cones only: a plane's apex "
+        "can slide within it).",
     ),
     # cost
     _m(

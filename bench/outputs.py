@@ -53,6 +53,36 @@ class Panorama:
     source: str
 
 
+PROFILE_KEYS = (
+    "frame",
+    "usable",
+    "reason",
+    "offsets",
+    "pixels",
+    "phi",
+    "points_cam",
+    "points_world",
+)
+
+
+@dataclass(frozen=True)
+class Profiles:
+    """A laser profiler's cross-sections (profiles.npz) and the laser it triangulated with."""
+
+    arrays: dict[str, np.ndarray]  # PROFILE_KEYS; points of frame k at offsets[k]:offsets[k+1]
+    laser: Any | None  # formats.laser.Laser: the calibrated (or nominal) geometry used
+    source: str
+
+    @property
+    def frames(self) -> np.ndarray:
+        return self.arrays["frame"]
+
+    def ring(self, k: int, key: str) -> np.ndarray:
+        """Frame k's rows of a per-point array."""
+        o = self.arrays["offsets"]
+        return self.arrays[key][o[k] : o[k + 1]]
+
+
 @dataclass(frozen=True)
 class Outputs:
     """Everything a reconstruction gives to be scored; what it lacks is None."""
@@ -65,6 +95,7 @@ class Outputs:
     surface: Reconstruction | None = None
     fit: dict[str, Any] | None = None  # a run's fit.json
     panorama: Panorama | None = None
+    profiles: Profiles | None = None  # a laser profiler's rings
     cost: dict[str, Any] | None = None  # a run's run.json
 
 
@@ -181,6 +212,34 @@ def read_panorama(png: Path, grid_json: Path | None = None) -> Panorama:
     return Panorama(image, grid, png.name)
 
 
+def read_profiles(path: Path, laser_json: Path | None = None) -> Profiles:
+    """profiles.npz (PROFILE_KEYS) and, where there is one, the laser.json beside it."""
+    from formats.laser import read_laser
+
+    path = Path(path)
+    try:
+        with np.load(path) as data:
+            missing = [k for k in PROFILE_KEYS if k not in data]
+            if missing:
+                raise ScoreError(f"{path}: no {', '.join(missing)} (expected {PROFILE_KEYS})")
+            arrays = {k: data[k] for k in PROFILE_KEYS}
+    except (OSError, ValueError) as exc:
+        raise ScoreError(f"{path}: not a profiles .npz file ({exc})") from None
+    n_frames, n_points = len(arrays["frame"]), len(arrays["points_cam"])
+    offsets = arrays["offsets"]
+    if len(offsets) != n_frames + 1 or offsets[0] != 0 or offsets[-1] != n_points:
+        raise ScoreError(
+            f"{path}: field 'offsets' must have frames + 1 = {n_frames + 1} entries from 0 to "
+            f"the {n_points} points"
+        )
+    laser_json = Path(laser_json) if laser_json is not None else path.parent / RUN.laser
+    try:
+        laser = read_laser(laser_json) if laser_json.is_file() else None
+    except InputError as exc:
+        raise ScoreError(str(exc)) from None
+    return Profiles(arrays, laser, path.name)
+
+
 def frame_times(dataset: Path, truth: Truth) -> np.ndarray:
     """The time of each video frame: the truth's own (mid-exposure) times."""
     if len(truth.times):
@@ -231,19 +290,22 @@ def load_run(dataset: Path, run: Path) -> Outputs:
         Path(dataset) / DATASET.observed
     ):
         raise ScoreError(f"{run}: this run was made from another dataset than {dataset}")
-    # A method with a scale stage gives metres (the known size over the fitted one).
+    # A method with a scale stage gives metres (the known size over the fitted one), and so
+    # does a laser profiler (the laser's baseline).
     steps = record.get("conf", {}).get("stages", {})
     fit = run / RUN.fit
     pano = run / RUN.panorama
+    profiles = run / RUN.profiles
     return Outputs(
         label=str(run),
         method=record.get("method", "unknown"),
         status=record.get("status", "unknown"),
-        metric="scale" in steps,
+        metric="scale" in steps or profiles.is_file(),
         trajectory=_run_trajectory(run),
         surface=_run_surface(run),
         fit=read_json_object(fit, "fit.json") if fit.is_file() else None,
         panorama=read_panorama(pano, run / RUN.panorama_grid) if pano.is_file() else None,
+        profiles=read_profiles(profiles) if profiles.is_file() else None,
         cost=record,
     )
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections import Counter
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,11 +20,25 @@ import numpy as np
 
 from . import catalogue
 from .catalogue import Metric
-from .geometry import GeometryResult, Surface, geometry_scores, mesh_surface
+from .geometry import (
+    GeometryResult,
+    Surface,
+    geometry_scores,
+    icp_refine,
+    mesh_surface,
+    signed_deviation,
+)
 from .metrics import panorama as pano_metrics
-from .metrics.surface import mesh_area, point_to_mesh, sample_mesh, wall_area
-from .metrics.trajectory import Similarity, ate_rmse, path_length, rpe_per_metre
-from .outputs import Outputs, Panorama, Reconstruction, Trajectory
+from .metrics import profile
+from .metrics.surface import distance_stats, mesh_area, point_to_mesh, sample_mesh, wall_area
+from .metrics.trajectory import (
+    Similarity,
+    ate_rmse,
+    path_length,
+    rigid_from_poses,
+    rpe_per_metre,
+)
+from .outputs import Outputs, Panorama, Profiles, Reconstruction, Trajectory
 from .truth import ScoreError, Truth
 
 log = logging.getLogger(__name__)
@@ -280,6 +295,126 @@ def with_floor(metrics: list[Metric], floor: list[Metric] | str) -> None:
                 m.params["truth_pose_floor_m"] = values[m.name]
 
 
+# --------------------------------------------------------------------------- laser profiles
+
+
+def profile_metrics(truth: Truth, prof: Profiles, traj: Trajectory | None) -> list[Metric]:
+    """profile.*: usable rings, stripe extraction against the truth projection, ring
+    diameter and ovality against the same fit of the truth's lit curve, the laser's
+    calibration against the truth's, and GOM-style deviations of the placed rings."""
+    usable = prof.arrays["usable"].astype(bool)
+    reasons = Counter(str(r) for r, u in zip(prof.arrays["reason"], usable, strict=True) if not u)
+    metrics = [
+        Metric(
+            "profile.usable_fraction",
+            float(usable.mean()) if len(usable) else 0.0,
+            {"frames": len(usable), "usable": int(usable.sum()), "reasons": dict(reasons)},
+        )
+    ]
+    metrics += ring_metrics(truth, prof, np.flatnonzero(usable))
+    if prof.laser is not None and truth.laser is not None:
+        metrics += calibration_metrics(prof.laser, truth.laser)
+    if traj is not None and usable.any():
+        metrics += deviation_metrics(truth, prof, traj)
+    return metrics
+
+
+def ring_metrics(truth: Truth, prof: Profiles, usable: np.ndarray) -> list[Metric]:
+    """Extraction error (px) and ring size errors, frame by frame where the truth has
+    the frame's stripe."""
+    pixel_err, diameter_err, ovality_err = [], [], []
+    for k in usable:
+        stripe = truth.stripe(int(prof.frames[k]))
+        if stripe is None:
+            continue
+        found = prof.ring(k, "pixels")
+        pixel_err.append(profile.extraction_errors(found, stripe["pixels"], stripe["visible"]))
+        lit = stripe["points"][np.isfinite(stripe["points"]).all(1)]
+        points = prof.ring(k, "points_cam")
+        if len(lit) < 10 or len(points) < 10:
+            continue
+        true_size, size = profile.ring_size(lit), profile.ring_size(points)
+        diameter_err.append(size["diameter"] - true_size["diameter"])
+        ovality_err.append(size["ovality"] - true_size["ovality"])
+    out = []
+    if pixel_err:
+        err = np.concatenate(pixel_err)
+        err = err[np.isfinite(err)]
+        params = {"pixels": len(err), "frames": len(pixel_err), "against": "truth/stripes"}
+        out += [
+            Metric("profile.extraction_error_median", float(np.median(err)), params),
+            Metric("profile.extraction_error_p95", float(np.percentile(err, 95)), dict(params)),
+        ]
+    for name, errs in (("diameter", diameter_err), ("ovality", ovality_err)):
+        if errs:
+            e = np.abs(errs)
+            params = {
+                "rings": len(e),
+                "p95": float(np.percentile(e, 95)),
+                "mean_signed": float(np.mean(errs)),
+                "fit": "least-squares circle (diameter), conic (ovality) in the ring's plane, "
+                "the same on the truth's lit curve",
+            }
+            out.append(Metric(f"profile.{name}_error", float(np.median(e)), params))
+    return out
+
+
+def calibration_metrics(found, true) -> list[Metric]:
+    """How far the laser geometry the method used is from the one rendered."""
+    out = [
+        Metric("profile.calibration_baseline_error", abs(found.baseline_m - true.baseline_m)),
+        Metric(
+            "profile.calibration_tilt_error",
+            profile.axis_angle(found.axis, true.axis),
+            {"found_axis": found.axis.tolist(), "true_axis": true.axis.tolist()},
+        ),
+        Metric(
+            "profile.calibration_opening_error",
+            abs(math.radians(found.opening_angle_deg - true.opening_angle_deg)),
+        ),
+    ]
+    if true.opening_angle_deg != 180.0:  # a plane's apex can slide within it: no offset
+        offset = float(np.hypot(*np.subtract(found.offset_m, true.offset_m)))
+        out.append(Metric("profile.calibration_offset_error", offset))
+    return out
+
+
+def deviation_metrics(truth: Truth, prof: Profiles, traj: Trajectory) -> list[Metric]:
+    """GOM-style statistics of the placed rings' signed distances from the true wall,
+    after the rigid motion of the poses and a best fit (ICP at τ) as GOM Inspect does."""
+    if not len(traj.frames):
+        return []
+    align = rigid_from_poses(traj.poses, truth.poses[traj.frames])
+    usable = prof.arrays["usable"].astype(bool)
+    points = np.concatenate([prof.ring(k, "points_world") for k in np.flatnonzero(usable)])
+    points = align.apply(points[np.isfinite(points).all(1)])
+    tau = truth.tolerance()
+    s_range = traversed_range(truth)
+    wall = truth_wall_points(truth, *s_range, spacing=tau / 2)
+    move, info = icp_refine(points, wall, tau)
+    dev = signed_deviation(points @ move[:3, :3].T + move[:3, 3], truth)
+    params = {
+        "points": len(dev),
+        "alignment": "rigid from the poses (centres and orientations) + ICP at τ (best fit)",
+        "tau_m": tau,
+        "pose_rotation": align.rotation.tolist(),
+        "pose_translation_m": align.translation.tolist(),
+        "icp_matrix": move.tolist(),
+        **info,
+    }
+    stats = distance_stats(dev)
+    return [
+        Metric(
+            "profile.error_mean",
+            float(np.abs(dev).mean()),
+            {**params, "mean_signed_m": stats["mean"]},
+        ),
+        Metric("profile.error_sigma", stats["sigma"], dict(params)),
+        Metric("profile.deviation_max", stats["max"], dict(params)),
+        Metric("profile.deviation_min", stats["min"], dict(params)),
+    ]
+
+
 # --------------------------------------------------------------------------- cost
 
 
@@ -337,6 +472,8 @@ def score(truth: Truth, outputs: Outputs, floor: Panorama | str | None = None) -
     if areas.get("surface.mesh_area") and areas.get("surface.panorama_area"):
         ratio = areas["surface.panorama_area"] / areas["surface.mesh_area"]
         metrics.append(Metric("surface.panorama_mesh_ratio", ratio))
+    if outputs.profiles is not None:
+        metrics += profile_metrics(truth, outputs.profiles, outputs.trajectory)
     if outputs.cost is not None:
         metrics += cost_metrics(outputs.cost)
     return scored

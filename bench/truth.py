@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -13,7 +14,9 @@ from formats.errors import BoreBenchError, InputError
 from formats.files import read_json_object
 from formats.grid import read_grid
 from formats.images import read_png
+from formats.laser import read_laser
 from formats.layout import DATASET
+from formats.names import frame_name
 from formats.tum import read_tum
 
 
@@ -30,6 +33,7 @@ class Truth:
     atlas_info: dict
     defects: list[dict]
     tolerance_m: float | None = None  # the scene spec's `tolerance`
+    laser: Any | None = None  # formats.laser.Laser the renderer used, where the probe has one
     _tree: object = field(default=None, repr=False, compare=False)
 
     @property
@@ -82,6 +86,18 @@ class Truth:
         out = np.stack([np.interp(s, grid, tan[:, k]) for k in range(3)], -1)
         return out / np.linalg.norm(out, axis=-1, keepdims=True)
 
+    def stripe(self, frame: int) -> dict[str, np.ndarray] | None:
+        """The lit curve of a video frame (formats.laser), None where the truth has none."""
+        from formats.laser import read_stripe
+
+        path = self.root / DATASET.stripes / frame_name(frame, ".npz")
+        if not path.is_file():
+            return None
+        try:
+            return read_stripe(path)
+        except InputError as exc:
+            raise ScoreError(str(exc)) from None
+
     def atlas(self) -> np.ndarray:
         return read_png(self.root / DATASET.atlas)
 
@@ -103,6 +119,7 @@ def load_truth(dataset: Path) -> Truth:
         spec = read_json_object(meta, "metadata.json").get("spec") or {} if meta.is_file() else {}
         centreline = read_centreline(root / DATASET.centreline)
         atlas = read_grid(root / DATASET.atlas_grid, "the atlas pixel mapping")[1]
+        laser = read_laser(root / DATASET.laser) if (root / DATASET.laser).is_file() else None
     except InputError as exc:
         raise ScoreError(str(exc)) from None
     return Truth(
@@ -113,6 +130,7 @@ def load_truth(dataset: Path) -> Truth:
         atlas,
         defects.get("defects", []),
         _length(spec.get("tolerance"), meta),
+        laser,
     )
 
 

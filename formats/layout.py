@@ -49,6 +49,8 @@ class RunLayout:
     mesh_record: str = "mesh.json"
     dense: str = "dense.ply"
     profiles: str = "profiles.npz"
+    laser: str = "laser.json"  # the laser geometry the method triangulated with (calibrated)
+    profile_defects: str = "profile_defects.json"
     # written by the bench
     scores: str = "scores.json"
     displacement_heatmap: str = "panorama_displacement.png"

@@ -1,10 +1,9 @@
-"""Laser-profile metrics: GOM-style deviations, ring diameter and ovality, stripe extraction
-and laser calibration errors. Pure functions on arrays; no file I/O.
+"""Laser-profile metrics: ring diameter and ovality, stripe extraction error, angles.
+Pure functions on arrays; no file I/O (the GOM-style deviations are bench/geometry.py's).
 
-GOM Inspect reports four statistics of the signed distances between two models: mean,
-maximum, minimum and sigma (002's comparison table). The ring's own size is measured by
-one fit, the same for the truth's lit curve and for the method's profile points, so a
-dent or a hole biases both alike and the difference is the method's error.
+The ring's own size is measured by one fit, the same for the truth's lit curve and for
+the method's profile points, so a dent or a hole biases both alike and the difference is
+the method's error.
 """
 
 from __future__ import annotations
@@ -12,30 +11,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-
-def signed_deviation(
-    points: np.ndarray, closest: np.ndarray, axis_points: np.ndarray
-) -> np.ndarray:
-    """Distance of each point from its closest point on the wall, positive outside the wall
-    (farther from the pipe's axis than the wall is), negative inside."""
-    outward = closest - axis_points
-    outward /= np.maximum(np.linalg.norm(outward, axis=1, keepdims=True), 1e-12)
-    return ((points - closest) * outward).sum(1)
-
-
-def gom_statistics(signed: np.ndarray) -> dict[str, float]:
-    """Mean absolute, signed mean, max, min and sigma of signed deviations (m)."""
-    if len(signed) == 0:
-        return {}
-    return {
-        "mean_abs": float(np.abs(signed).mean()),
-        "mean": float(signed.mean()),
-        "max": float(signed.max()),
-        "min": float(signed.min()),
-        "sigma": float(signed.std()),
-        "points": int(len(signed)),
-    }
 
 
 def plane_coordinates(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

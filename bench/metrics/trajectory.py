@@ -70,3 +70,19 @@ def rpe_per_metre(est_poses: np.ndarray, true_poses: np.ndarray, segment: float)
         delta = np.linalg.inv(rel_t) @ rel_e
         errs.append(np.linalg.norm(delta[:3, 3]) / (s[j] - s[i]))
     return float(np.sqrt(np.mean(np.square(errs)))) if errs else float("nan")
+
+
+def rigid_from_poses(est_poses: np.ndarray, true_poses: np.ndarray) -> Similarity:
+    """The rigid motion taking estimated world_from_cam poses onto the truth's, from the
+    orientations as well as the centres: well posed even where the centres are collinear
+    (a straight pipe, a robot's linear steps), where the centres alone leave the roll
+    about the line free. Rotation: the chordal mean of R_true · R_est⁻¹; translation:
+    the mean offset of the centres after it."""
+    est_poses, true_poses = np.asarray(est_poses, float), np.asarray(true_poses, float)
+    if len(est_poses) == 0:
+        raise ValueError("alignment needs at least one pose")
+    m = np.einsum("nij,nkj->ik", true_poses[:, :3, :3], est_poses[:, :3, :3])
+    u, _, vt = np.linalg.svd(m)
+    rot = u @ np.diag([1, 1, np.linalg.det(u @ vt)]) @ vt
+    t = (true_poses[:, :3, 3] - est_poses[:, :3, 3] @ rot.T).mean(0)
+    return Similarity(1.0, rot, t)

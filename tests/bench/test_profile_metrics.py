@@ -8,9 +8,7 @@ import pytest
 from bench.metrics.profile import (
     axis_angle,
     extraction_errors,
-    gom_statistics,
     ring_size,
-    signed_deviation,
     visible_runs,
 )
 
@@ -42,26 +40,6 @@ def test_ring_size_with_a_missing_arc_and_noise_stays_close():
     assert size["diameter"] == pytest.approx(0.15, abs=1e-4)
 
 
-def test_signed_deviation_is_positive_outside_the_wall():
-    axis = np.zeros((2, 3))
-    closest = np.array([[0.04, 0, 0], [0, 0.04, 0]])
-    points = np.array([[0.0401, 0, 0], [0, 0.0398, 0]])
-    np.testing.assert_allclose(signed_deviation(points, closest, axis), [1e-4, -2e-4], atol=1e-12)
-
-
-def test_gom_statistics():
-    stats = gom_statistics(np.array([-2.0, 1.0, 1.0, 4.0]))
-    assert stats == {
-        "mean_abs": 2.0,
-        "mean": 1.0,
-        "max": 4.0,
-        "min": -2.0,
-        "sigma": pytest.approx(math.sqrt(4.5)),
-        "points": 4,
-    }
-    assert gom_statistics(np.array([])) == {}
-
-
 def test_extraction_error_against_a_projected_circle_with_a_hidden_arc():
     t = np.linspace(0, 2 * np.pi, 720, endpoint=False)
     truth = np.column_stack([320 + 150 * np.cos(t), 240 + 150 * np.sin(t)])
@@ -79,3 +57,126 @@ def test_axis_angle():
     assert axis_angle(np.array([0, 0, 1.0]), np.array([0, math.sin(0.01), math.cos(0.01)])) == (
         pytest.approx(0.01)
     )
+
+
+def test_rigid_from_poses_recovers_the_roll_of_a_straight_line_of_cameras():
+    from scipy.spatial.transform import Rotation
+
+    from bench.metrics.trajectory import rigid_from_poses
+
+    n = 10
+    truth = np.tile(np.eye(4), (n, 1, 1))
+    truth[:, 2, 3] = np.arange(n) * 5e-4  # collinear centres along z
+    move = np.eye(4)
+    move[:3, :3] = Rotation.from_euler("zyx", [11, 2, -1], degrees=True).as_matrix()
+    move[:3, 3] = [0.01, -0.02, 0.3]
+    est = np.linalg.inv(move) @ truth  # the same cameras in another frame
+    found = rigid_from_poses(est, truth)
+    np.testing.assert_allclose(found.rotation, move[:3, :3], atol=1e-12)
+    np.testing.assert_allclose(found.translation, move[:3, 3], atol=1e-12)
+
+
+def cylinder_truth(root, radius: float, n_frames: int, baseline: float, step: float):
+    """A truth folder for a straight round pipe along world +z, cameras on its axis looking
+    along it, and the lit ring of a laser plane `baseline` ahead of each camera."""
+    from bench.truth import Truth
+    from formats.centreline import centreline_json
+    from formats.laser import Laser, write_stripe
+    from formats.ply import write_mesh_ply
+
+    phi = np.linspace(0, 2 * np.pi, 256, endpoint=False)
+    z = np.linspace(-0.05, 0.25, 301)
+    vertices = np.array([[radius * np.cos(p), radius * np.sin(p), zz] for zz in z for p in phi])
+    n = len(phi)
+    faces = []
+    for i in range(len(z) - 1):
+        for j in range(n):
+            a, b, c, d = i * n + j, i * n + (j + 1) % n, (i + 1) * n + j, (i + 1) * n + (j + 1) % n
+            faces += [[a, b, d], [a, d, c]]
+    (root / "stripes").mkdir(parents=True)
+    write_mesh_ply(root / "surface.ply", vertices, np.array(faces))
+    s = z - z[0]
+    points = np.column_stack([np.zeros_like(z), np.zeros_like(z), z])
+    centreline = centreline_json(
+        s,
+        points,
+        np.tile([0, 0, 1.0], (len(z), 1)),
+        np.tile([0, -1.0, 0], (len(z), 1)),
+        "round",
+        np.full((len(z), 2), 2 * radius),
+    )
+    poses = np.tile(np.eye(4), (n_frames, 1, 1))
+    poses[:, 2, 3] = np.arange(n_frames) * step
+    t = np.linspace(0, 2 * np.pi, 720, endpoint=False)
+    for f in range(n_frames):
+        ring = np.column_stack(
+            [radius * np.cos(t), radius * np.sin(t), np.full_like(t, f * step + baseline)]
+        )
+        pixels = np.column_stack([320 + 150 * np.cos(t), 240 + 150 * np.sin(t)])
+        write_stripe(root / "stripes" / f"{f:06d}.npz", t, ring, pixels, np.ones(len(t), bool))
+    truth = Truth(
+        root,
+        np.arange(n_frames) / 15.0,
+        poses,
+        centreline,
+        {},
+        [],
+        None,
+        Laser(baseline_m=baseline),
+    )
+    return truth, t
+
+
+def test_profile_scores_of_perfect_and_of_biased_rings(tmp_path):
+    """Rings triangulated exactly score zero error; rings 0.1 mm too large score a
+    0.2 mm diameter error and a +0.1 mm deviation; pixels off by 0.3 px score 0.3 px."""
+    from bench.outputs import PROFILE_KEYS, Profiles, Trajectory
+    from bench.score import profile_metrics
+    from formats.laser import Laser
+
+    radius, n_frames, baseline, step = 0.04, 12, 0.03, 0.0005
+    truth, t = cylinder_truth(tmp_path, radius, n_frames, baseline, step)
+    # The run's frame: the first camera's, rolled by 30° about the axis (a collinear path).
+    roll = np.array([[np.cos(0.5), -np.sin(0.5), 0], [np.sin(0.5), np.cos(0.5), 0], [0, 0, 1]])
+    run_from_world = np.eye(4)
+    run_from_world[:3, :3] = roll
+    traj = Trajectory(np.arange(n_frames), run_from_world @ truth.poses, n_frames)
+
+    def profiles(extra_radius: float, pixel_offset: float, laser: Laser) -> Profiles:
+        r = radius + extra_radius
+        ring_cam = np.column_stack([r * np.cos(t), r * np.sin(t), np.full_like(t, baseline)])
+        pixels = np.column_stack(
+            [320 + (150 + pixel_offset) * np.cos(t), 240 + (150 + pixel_offset) * np.sin(t)]
+        )
+        arrays = {
+            "frame": np.arange(n_frames),
+            "usable": np.ones(n_frames, bool),
+            "reason": np.array([""] * n_frames),
+            "offsets": np.arange(n_frames + 1) * len(t),
+            "pixels": np.tile(pixels, (n_frames, 1)),
+            "phi": np.tile(t, n_frames),
+            "points_cam": np.tile(ring_cam, (n_frames, 1)),
+            "points_world": np.concatenate(
+                [ring_cam @ traj.poses[f][:3, :3].T + traj.poses[f][:3, 3] for f in range(n_frames)]
+            ),
+        }
+        assert set(arrays) == set(PROFILE_KEYS)
+        return Profiles(arrays, laser, "test")
+
+    exact = {m.name: m for m in profile_metrics(truth, profiles(0, 0, Laser(baseline)), traj)}
+    assert exact["profile.usable_fraction"].value == 1.0
+    assert exact["profile.extraction_error_median"].value == pytest.approx(0, abs=1e-9)
+    assert exact["profile.diameter_error"].value == pytest.approx(0, abs=1e-9)
+    # The truth mesh is a 256-gon: chords lie up to r(1 − cos(π/256)) = 3 µm inside the circle.
+    assert exact["profile.error_mean"].value < 4e-6
+    assert exact["profile.calibration_tilt_error"].value == pytest.approx(0, abs=1e-9)
+    assert "profile.calibration_offset_error" not in exact  # a plane's apex is not defined
+
+    tilted = Laser(baseline + 1e-4, pitch_deg=0.2)
+    biased = {m.name: m for m in profile_metrics(truth, profiles(1e-4, 0.3, tilted), traj)}
+    assert biased["profile.extraction_error_median"].value == pytest.approx(0.3, abs=1e-3)
+    assert biased["profile.diameter_error"].value == pytest.approx(2e-4, rel=1e-6)
+    assert biased["profile.error_mean"].value == pytest.approx(1e-4, abs=5e-6)
+    assert biased["profile.deviation_min"].value > 0  # every point outside the wall
+    assert biased["profile.calibration_baseline_error"].value == pytest.approx(1e-4)
+    assert biased["profile.calibration_tilt_error"].value == pytest.approx(np.radians(0.2))
