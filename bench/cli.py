@@ -238,6 +238,13 @@ def score(
     panorama_json: Annotated[
         Path | None, typer.Option(help="Its json (default: beside the PNG, same stem).")
     ] = None,
+    profiles: Annotated[
+        Path | None,
+        typer.Option(
+            help="Another laser profiler's rings: a profiles.npz (docs/laser-profile.md), with "
+            "the laser.json it triangulated with beside it if any."
+        ),
+    ] = None,
     given_frames: Annotated[
         int | None,
         typer.Option(
@@ -267,10 +274,12 @@ def score(
     files from any other tool (--trajectory/--cloud/--panorama); prints a table. Both go
     through the same scorer: the same content gives the same metrics."""
     _setup_logging(verbose)
-    external = any(x is not None for x in (trajectory, cloud, panorama))
+    external = any(x is not None for x in (trajectory, cloud, panorama, profiles))
     try:
         if run is not None and external:
-            raise typer.BadParameter("give a RUN folder or --trajectory/--cloud/--panorama")
+            raise typer.BadParameter(
+                "give a RUN folder or --trajectory/--cloud/--panorama/--profiles"
+            )
         if run is not None:
             _score(dataset, run, floor)
             return
@@ -283,6 +292,7 @@ def score(
                 cloud=cloud,
                 panorama=panorama,
                 panorama_json=panorama_json,
+                profiles=profiles,
                 given=given_frames,
                 metric=metric_scale,
                 method=method,

@@ -317,6 +317,7 @@ def load_files(
     cloud: Path | None = None,
     panorama: Path | None = None,
     panorama_json: Path | None = None,
+    profiles: Path | None = None,
     given: int | None = None,
     metric: bool = False,
     method: str = "external",
@@ -324,9 +325,16 @@ def load_files(
     """Another tool's outputs; each file optional, at least one given. `given`: how many
     frames the tool was given (default: every frame of the video); `metric`: its outputs
     are in metres."""
-    if trajectory is None and cloud is None and panorama is None:
-        raise ScoreError(f"{dataset}: nothing to score (give a trajectory, cloud or panorama)")
-    given_files = {"trajectory": trajectory, "cloud": cloud, "panorama": panorama}
+    given_files = {
+        "trajectory": trajectory,
+        "cloud": cloud,
+        "panorama": panorama,
+        "profiles": profiles,
+    }
+    if all(v is None for v in given_files.values()):
+        raise ScoreError(
+            f"{dataset}: nothing to score (give a trajectory, cloud, panorama or profiles)"
+        )
     label = "external: " + ", ".join(f"{k} {v}" for k, v in given_files.items() if v is not None)
     times = frame_times(dataset, truth)
     return Outputs(
@@ -337,4 +345,5 @@ def load_files(
         trajectory=None if trajectory is None else read_trajectory(trajectory, times, given),
         surface=None if cloud is None else read_surface(cloud),
         panorama=None if panorama is None else read_panorama(panorama, panorama_json),
+        profiles=None if profiles is None else read_profiles(profiles),
     )
