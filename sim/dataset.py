@@ -16,16 +16,19 @@ import numpy as np
 from formats.centreline import write_centreline
 from formats.files import write_json
 from formats.images import write_png
+from formats.laser import write_laser
 from formats.layout import DATASET
 from formats.names import frame_name
 from formats.observed import write_camera, write_inspection
 from formats.ply import write_mesh_ply
+from formats.steps import Steps, write_steps
 from formats.tum import write_tum
 
 from .camera_models import CameraModel
 from .centreline import sample_centreline
 from .geometry import concat_meshes, defect_fraction
 from .imaging import to_uint8
+from .laser import laser_geometry
 from .scene import SceneModel
 from .seeding import stream
 from .spec import Spec
@@ -79,10 +82,21 @@ def inspection_info(spec: Spec) -> dict[str, Any]:
     return info
 
 
-def write_observed_static(root: Path, model: SceneModel) -> None:
+def robot_steps(spec: Spec, frames: int) -> Steps:
+    """What a stepping robot's controller logs: k steps after the first frame."""
+    step = spec.motion.step
+    return Steps(step, np.arange(frames) * step)
+
+
+def write_observed_static(root: Path, model: SceneModel, frames: int) -> None:
+    spec = model.spec
     obs = root / DATASET.observed
-    write_camera(obs / DATASET.camera, nominal_camera(model.spec, model.camera).to_json())
-    write_inspection(obs / DATASET.inspection, inspection_info(model.spec))
+    write_camera(obs / DATASET.camera, nominal_camera(spec, model.camera).to_json())
+    write_inspection(obs / DATASET.inspection, inspection_info(spec))
+    if spec.probe.laser is not None:  # the datasheet's geometry: no misalignment
+        write_laser(obs / DATASET.laser, laser_geometry(spec, nominal=True))
+    if spec.motion.kind == "steps":
+        write_steps(obs / DATASET.steps, robot_steps(spec, frames))
 
 
 # --------------------------------------------------------------------------- truth
@@ -131,6 +145,8 @@ def defect_records(model: SceneModel) -> list[dict[str, Any]]:
 def write_truth_static(root: Path, model: SceneModel, times: np.ndarray, poses: np.ndarray):
     """Everything in truth/ that does not need rendered frames."""
     truth = root / DATASET.truth
+    if model.spec.probe.laser is not None:
+        write_laser(truth / DATASET.laser, laser_geometry(model.spec))
     write_tum(truth / DATASET.trajectory, times, poses)
     write_colmap_model(truth / DATASET.model, model.camera, poses)
     solid = concat_meshes([s.mesh for s in model.surfaces if s.kind != "water"])

@@ -3,6 +3,12 @@
 Per frame only parameters change (camera poses, LED poses, platform vertices), through
 `mi.traverse` + `params.update()`, so the render kernel compiles once. The box pixel
 filter and an explicit seed make a frame bitwise reproducible at any thread count.
+
+A probe with a laser renders two scenes of the same geometry and sums their radiance
+(light transport is linear): the LEDs and the surroundings, and the laser alone. Light
+sampling then spends every sample of the second on the thin stripe instead of picking
+the laser now and then among the LEDs, which left the stripe noisy; a scene without a
+laser renders exactly as before.
 """
 
 from __future__ import annotations
@@ -11,7 +17,9 @@ import math
 
 import numpy as np
 
-from .camera_models import pixel_rays
+from .camera_models import pixel_rays, project
+from .laser import laser_geometry, ray_directions, sheet_sigma
+from .laser_emitter import emitter_dict, set_laser_pose
 from .scene import SceneModel, platform_mesh
 from .sensors import register, set_pose
 from .spec import Spec
@@ -124,6 +132,11 @@ def _sensor(model: SceneModel) -> dict:
     }
 
 
+def leds_on(model: SceneModel) -> bool:
+    laser = model.spec.probe.laser
+    return laser is None or laser.leds
+
+
 def _lights(model: SceneModel) -> dict:
     """The probe's LEDs (spots) or lamps (points), daylight and the surroundings."""
     spec = model.spec
@@ -131,7 +144,7 @@ def _lights(model: SceneModel) -> dict:
     colour = {"type": "rgb", "value": [c * leds.intensity for c in leds.colour]}
     cutoff = math.degrees(leds.beam_angle / 2)
     d: dict = {}
-    for k in range(len(model.cam_from_leds)):
+    for k in range(len(model.cam_from_leds) if leds_on(model) else 0):
         if leds.beam_angle > math.pi:  # a lamp shining all round
             d[f"led{k}"] = {"type": "point", "intensity": colour}
         else:
@@ -166,8 +179,17 @@ def _platform(model: SceneModel) -> dict:
     return {"platform": _mesh("platform", platform_mesh(spec, 0.0), bsdf)}
 
 
-def scene_dict(model: SceneModel) -> dict:
-    """The Mitsuba scene description of a scene model (poses are set per frame)."""
+def _laser(model: SceneModel) -> dict:
+    las = model.spec.probe.laser
+    sheet = emitter_dict(las.opening_angle / 2, sheet_sigma(model.spec), las.power, las.colour)
+    return {"laser": sheet}
+
+
+def scene_dict(model: SceneModel, laser_pass: bool = False) -> dict:
+    """The Mitsuba scene description of a scene model (poses are set per frame).
+
+    `laser_pass`: the same scene lit by the probe's laser alone.
+    """
     spec = model.spec
     d: dict = {
         "type": "scene",
@@ -177,7 +199,7 @@ def scene_dict(model: SceneModel) -> dict:
     for surf in model.surfaces:
         bsdf = water_bsdf(spec) if surf.kind == "water" else material_bsdf(surf.maps)
         d[surf.name] = _mesh(surf.name, surf.mesh, bsdf)
-    return d | _lights(model) | _platform(model)
+    return d | (_laser(model) if laser_pass else _lights(model)) | _platform(model)
 
 
 class MitsubaScene:
@@ -199,18 +221,49 @@ class MitsubaScene:
         self._platform = "platform" in d
         self.scene = mi.load_dict(d)
         self.params = mi.traverse(self.scene)
+        self.laser = None if model.spec.probe.laser is None else laser_geometry(model.spec)
+        self.laser_scene = self.laser_params = None
+        if self.laser is not None:
+            dl = scene_dict(model, laser_pass=True)
+            if sensor is not None:
+                dl["sensor"] = sensor
+            self.laser_scene = mi.load_dict(dl)
+            self.laser_params = mi.traverse(self.laser_scene)
+        # With the LEDs off and nothing outside, the first scene would render black.
+        self._lit = bool(self.scene.emitters())
 
     def set_frame(
         self, pose_open: np.ndarray, pose_close: np.ndarray, pose_mid: np.ndarray, s_cam: float
     ) -> None:
         """Move camera, lights and platform to this frame's poses (world_from_cam)."""
+        self._set_common(self.params, pose_open, pose_close, pose_mid, s_cam)
+        if self.laser_params is not None:
+            self._set_common(self.laser_params, pose_open, pose_close, pose_mid, s_cam)
+            apex = pose_mid[:3, :3] @ self.laser.apex + pose_mid[:3, 3]
+            set_laser_pose(self.laser_params, "laser", apex, pose_mid[:3, :3] @ self.laser.axis)
+            self.laser_params.update()
+        self._set_leds(pose_mid)
+        self.params.update()
+
+    def _set_common(self, params, pose_open, pose_close, pose_mid, s_cam: float) -> None:
+        """Camera and platform, which both scenes share."""
         import mitsuba as mi
 
         if self._own_sensor:
-            set_pose(self.params, "sensor", pose_open, pose_close)
+            set_pose(params, "sensor", pose_open, pose_close)
         else:  # Mitsuba's camera frame is OpenCV's with x and y flipped
             m = pose_mid @ np.diag([-1.0, -1.0, 1.0, 1.0])
-            self.params["sensor.to_world"] = mi.AffineTransform4f(m.astype(np.float32))
+            params["sensor.to_world"] = mi.AffineTransform4f(m.astype(np.float32))
+        if self._platform:
+            local = platform_mesh(self.model.spec, s_cam)
+            world = local.vertices @ pose_mid[:3, :3].T + pose_mid[:3, 3]
+            params["platform.vertex_positions"] = mi.Float(world.astype(np.float32).ravel())
+
+    def _set_leds(self, pose_mid: np.ndarray) -> None:
+        import mitsuba as mi
+
+        if not leds_on(self.model):
+            return
         lamp = self.model.spec.probe.leds.beam_angle > math.pi
         for k, cam_from_led in enumerate(self.model.cam_from_leds):
             m = pose_mid @ cam_from_led
@@ -218,18 +271,21 @@ class MitsubaScene:
                 self.params[f"led{k}.position"] = mi.Point3f(*map(float, m[:3, 3]))
             else:
                 self.params[f"led{k}.to_world"] = mi.AffineTransform4f(m.astype(np.float32))
-        if self._platform:
-            local = platform_mesh(self.model.spec, s_cam)
-            world = local.vertices @ pose_mid[:3, :3].T + pose_mid[:3, 3]
-            self.params["platform.vertex_positions"] = mi.Float(world.astype(np.float32).ravel())
-        self.params.update()
 
-    def render(self, seed: int) -> np.ndarray:
-        """Radiance image (H, W, 3), float32."""
+    def render(self, seed: int, laser_seed: int | None = None) -> np.ndarray:
+        """Radiance image (H, W, 3), float32; the laser's pass (if any) uses `laser_seed`."""
         import mitsuba as mi
 
-        img = mi.render(self.scene, self.params, seed=seed, spp=self.model.spec.render.spp)
-        return np.array(img, dtype=np.float32)
+        spp = self.model.spec.render.spp
+        cam = self.model.camera
+        out = np.zeros((cam.height, cam.width, 3), np.float32)
+        if self._lit:
+            out = np.array(mi.render(self.scene, self.params, seed=seed, spp=spp), np.float32)
+        if self.laser_scene is not None:
+            seed2 = seed + 1 if laser_seed is None else laser_seed
+            img = mi.render(self.laser_scene, self.laser_params, seed=seed2, spp=spp)
+            out = out + np.array(img, dtype=np.float32)
+        return out
 
     def depth(self, pose: np.ndarray) -> np.ndarray:
         """Distance along each pixel-centre ray to the first surface (m); inf where none."""
@@ -245,3 +301,51 @@ class MitsubaScene:
         t = np.array(si.t, dtype=np.float32).reshape(valid.shape)
         t[~valid | ~np.isfinite(t)] = np.inf
         return t
+
+    def _intersect(self, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+        """Distance along each ray to the first surface (m); inf where none."""
+        import mitsuba as mi
+
+        o = np.broadcast_to(origins, dirs.shape).astype(np.float32)
+        ray = mi.Ray3f(mi.Point3f(*o.T), mi.Vector3f(*(dirs.T.astype(np.float32))))
+        t = np.array(self.scene.ray_intersect(ray).t, dtype=np.float64)
+        t[~np.isfinite(t)] = np.inf
+        return t
+
+    def stripe(self, pose: np.ndarray, phi: np.ndarray) -> dict[str, np.ndarray]:
+        """The lit curve of the laser at azimuths `phi` for the camera at `pose`.
+
+        points: where each lit ray from the apex first meets a surface (world m; NaN where
+        it escapes, e.g. through a hole); pixels: their projection through the true camera
+        (COLMAP convention); visible: inside the image and not hidden from the camera.
+        """
+        rot, centre = pose[:3, :3], pose[:3, 3]
+        apex = rot @ self.laser.apex + centre
+        dirs = ray_directions(self.laser, phi) @ rot.T
+        t = self._intersect(apex, dirs)
+        points = apex + np.where(np.isfinite(t), t, np.nan)[:, None] * dirs
+        cam_pts = (points - centre) @ rot
+        pixels, inside = _project_inside(self.model.camera, cam_pts)
+        # Hidden if a surface lies between the camera and the point (float32 rays: a
+        # tolerance of 10 µm plus 1e-4 of the distance).
+        to = points - centre
+        dist = np.linalg.norm(to, axis=1)
+        seen = np.zeros(len(phi), bool)
+        ok = np.isfinite(dist) & inside
+        if ok.any():
+            hit = self._intersect(centre, to[ok] / dist[ok, None])
+            seen[ok] = hit >= dist[ok] * (1 - 1e-4) - 1e-5
+        return {"phi": phi, "points": points, "pixels": pixels, "visible": seen}
+
+
+def _project_inside(cam, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (K, 2) of camera-frame points and whether they fall inside the image."""
+    x, y, z = pts.T
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u, v = project(cam, x, y, z)
+        inside = np.isfinite(u) & (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+        if cam.model == "PINHOLE":
+            inside &= z > 0
+        elif cam.model == "OPENCV_FISHEYE":
+            inside &= np.arctan2(np.hypot(x, y), z) <= cam.max_theta
+    return np.stack([u, v], -1), inside

@@ -4,6 +4,9 @@ Every random element comes from the scene seed. Motion is a function of continuo
 so that the pose at shutter open and close (motion blur) is exact. Poses are
 world_from_cam 4 × 4 matrices with OpenCV camera axes (x right, y down, z forward).
 
+A 'steps' motion is a robot's (002): the probe advances by exact steps along the optical
+axis of its first frame and stands still while each frame is exposed.
+
 Mounts: 'axial' puts the optical axis along +s with the image top toward θ = 0 (a
 videoscope, a crawler camera); 'transverse' puts the camera's down axis along +s and its
 optical axis toward θ = 0 (a 360° camera hanging upright in a shaft).
@@ -168,7 +171,58 @@ def _bounded(rng: np.random.Generator, m, dims: int) -> list:
     return [(f, p, a / peak) for f, p, a in comps]
 
 
+_STILL = (np.ones(1), np.zeros(1), np.zeros(1))  # a sinusoid of zero amplitude
+
+
+@dataclass
+class StepTrajectory(Trajectory):
+    """A robot's straight steps: frame k at the first pose moved k steps along its z axis."""
+
+    first: np.ndarray | None = None  # world_from_cam of frame 0
+    count: int = 1
+
+    def step_index(self, t: np.ndarray) -> np.ndarray:
+        fps = self.spec.probe.camera.frame_rate
+        return np.clip(np.floor(np.asarray(t) * fps + 1e-9), 0, self.count - 1)
+
+    def world_from_cam(self, t: np.ndarray) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        out = np.tile(self.first, (len(t), 1, 1))
+        travel = self.step_index(t) * self.spec.motion.step
+        out[:, :3, 3] += travel[:, None] * self.first[:3, 2]
+        return out
+
+    def _nearest(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Nearest centreline position s and the offset from it (right, up) of the camera."""
+        pos = self.world_from_cam(t)[:, :3, 3]
+        grid = np.linspace(0.0, self.cl.length, max(2, int(self.cl.length / 2e-4)) + 1)
+        pts, tan, ups = self.cl.frames(grid)
+        k = np.argmin(((pos[:, None] - pts[None]) ** 2).sum(-1), axis=1)
+        d = pos - pts[k]
+        right = np.cross(tan[k], ups[k])
+        return grid[k], np.stack([(d * right).sum(-1), (d * ups[k]).sum(-1)], -1)
+
+    def s(self, t: np.ndarray) -> np.ndarray:
+        s = self._nearest(np.atleast_1d(t))[0]
+        return s if np.ndim(t) else s[0]  # the shape of t, as np.interp gives it
+
+    def section_offset(self, t: np.ndarray, s: np.ndarray) -> np.ndarray:
+        return self._nearest(np.atleast_1d(t))[1]
+
+
+def make_step_trajectory(spec: Spec, cl: Centreline) -> StepTrajectory:
+    """The robot's path: the first pose as a push at the start would have it, then steps."""
+    m = spec.motion
+    table = (np.array([0.0, 1.0]), np.array([m.start, m.start]))
+    noise: dict[str, list] = {"drift": [_STILL, _STILL], "roll": [_STILL]}
+    noise.update({k: [] for k in ("shake_x", "shake_y", "axial", "rot_x", "rot_y", "rot_z")})
+    first = Trajectory(spec, cl, table, noise).world_from_cam(np.array([0.0]))[0]
+    return StepTrajectory(spec, cl, table, noise, first=first, count=m.step_count())
+
+
 def make_trajectory(spec: Spec, cl: Centreline) -> Trajectory:
+    if spec.motion.kind == "steps":
+        return make_step_trajectory(spec, cl)
     rng = stream(spec.seed, "motion")
     m = spec.motion
     table = _speed_profile(spec, rng)
@@ -181,10 +235,18 @@ def make_trajectory(spec: Spec, cl: Centreline) -> Trajectory:
     return Trajectory(spec, cl, table, noise)
 
 
+def frame_count(spec: Spec) -> int:
+    """Frames of the whole video, before render.frames caps it."""
+    if spec.motion.kind == "steps":
+        return spec.motion.step_count()
+    fps = spec.probe.camera.frame_rate
+    return max(1, int(math.floor(spec.motion.total_duration() * fps + 1e-9)))
+
+
 def frame_times(spec: Spec) -> np.ndarray:
     """Mid-exposure timestamps of the video frames (s); frame k's shutter opens at k/fps."""
     cam = spec.probe.camera
-    n = max(1, int(math.floor(spec.motion.total_duration() * cam.frame_rate + 1e-9)))
+    n = frame_count(spec)
     if spec.render.frames is not None:
         n = min(n, spec.render.frames)
     return np.arange(n) / cam.frame_rate + cam.shutter / 2

@@ -23,6 +23,7 @@ import numpy as np
 from formats.errors import BoreBenchError
 from formats.files import write_json, write_npy, write_text
 from formats.images import read_png, write_png
+from formats.laser import write_stripe
 from formats.layout import DATASET
 from formats.names import frame_name
 from formats.versions import versions
@@ -32,6 +33,7 @@ from .camera_models import pixel_rays
 from .centreline import build_centreline
 from .dataset import write_observed_static, write_truth_static
 from .imaging import AutoExposure, expose, metering_weights, to_uint8, vignetting_map
+from .laser import stripe_azimuths
 from .motion import check_clearance, frame_times, make_trajectory
 from .scene import SceneModel, build_scene_model
 from .seeding import stream, stream_seed
@@ -102,7 +104,9 @@ class FrameRenderer:
         p_open, p_mid, p_close = self.poses(k)
         s_cam = float(self.model.trajectory.s(self.times[k]))
         self.mitsuba.set_frame(p_open, p_close, p_mid, s_cam)
-        radiance = self.mitsuba.render(stream_seed(spec.seed, "render", k))
+        radiance = self.mitsuba.render(
+            stream_seed(spec.seed, "render", k), stream_seed(spec.seed, "laser", k)
+        )
         at_unit = radiance * (self.cam.shutter * self.cam.gain) * self.vignetting[..., None]
         factor = 1.0
         if self.cam.auto_exposure:
@@ -140,7 +144,7 @@ def render_dataset(
     check_clearance(spec, make_trajectory(spec, build_centreline(spec.pipe)), times)
     model = build_scene_model(spec)
     poses = model.trajectory.world_from_cam(times)
-    write_observed_static(partial, model)
+    write_observed_static(partial, model, len(times))
     write_truth_static(partial, model, times, poses)
     setup_seconds = time.perf_counter() - t0
 
@@ -163,6 +167,9 @@ def render_dataset(
         depth_file = partial / DATASET.truth / DATASET.depth / frame_name(k, ".npy")
         if spec.render.depth and not depth_file.exists():
             write_npy(depth_file, renderer.mitsuba.depth(poses[k]))
+        stripe_file = partial / DATASET.truth / DATASET.stripes / frame_name(k, ".npz")
+        if spec.probe.laser is not None and not stripe_file.exists():
+            write_stripe(stripe_file, **renderer.mitsuba.stripe(poses[k], stripe_azimuths()))
         factors.append(factor)
         if progress:
             progress(k + 1, len(times))

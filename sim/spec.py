@@ -21,8 +21,19 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from formats.errors import BoreBenchError
 
+from .laser import laser_wall_check
 from .materials import MATERIALS
-from .units import Angle, Frequency, Intensity, Length, Radiance, Resolution, Speed, Time
+from .units import (
+    Angle,
+    Frequency,
+    Intensity,
+    Length,
+    Power,
+    Radiance,
+    Resolution,
+    Speed,
+    Time,
+)
 
 SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
 
@@ -91,6 +102,16 @@ class Pipe(_Model):
     end: Literal["open", "closed"] = Field(
         "open", description="The end of the pipe; 'closed' puts a floor/cap there."
     )
+    ovality: float = Field(
+        0.0,
+        description="Round sections: (Dmax - Dmin) / diameter; the section is an ellipse "
+        "with (Dmax + Dmin) / 2 = diameter, the same all along the pipe.",
+        ge=0,
+        lt=0.5,
+    )
+    ovality_angle: Angle = Field(
+        0.0, description="θ of the major axis (Dmax) of an oval section, from the top."
+    )
 
     @model_validator(mode="after")
     def _sizes(self) -> Pipe:
@@ -99,6 +120,8 @@ class Pipe(_Model):
                 raise ValueError("a round section needs 'diameter'")
             if self.width is not None or self.height is not None:
                 raise ValueError("a round section takes 'diameter', not 'width'/'height'")
+        elif self.ovality:
+            raise ValueError("ovality: only round sections can be oval")
         else:
             if self.width is None or self.height is None:
                 raise ValueError("a box section needs 'width' and 'height'")
@@ -378,6 +401,50 @@ class Leds(_Model):
     )
 
 
+class Laser(_Model):
+    """A laser ring projector on the probe (002): a cone of light from an apex ahead of the
+    lens (a plane square to the axis at 180 deg), rendered by Mitsuba, moving with the probe.
+    Its actual geometry (with the misalignment) goes to truth/laser.json, the nominal one
+    (none) to observed/laser.json."""
+
+    baseline: Length = Field(
+        description="Apex of the light cone ahead of the camera centre along the optical axis.",
+        gt=0,
+    )
+    opening_angle: Angle = Field(
+        math.pi,
+        description="Full opening angle α of the light cone; 180 deg is a plane square to "
+        "the laser axis (002).",
+        ge=math.radians(20),
+        lt=2 * math.pi - math.radians(20),
+    )
+    stripe_width: Length = Field(
+        0.0003,
+        description="Full width at half maximum of the stripe across it, on the nominal wall "
+        "(sets the sheet's angular thickness, Gaussian across it).",
+        gt=0,
+    )
+    power: Power = Field(0.005, description="Optical power of the whole ring.", gt=0)
+    colour: tuple[float, float, float] = Field(
+        (1.0, 0.0, 0.0), description="Linear RGB colour of the light (red)."
+    )
+    wavelength: Length = Field(650e-9, description="Wavelength, recorded in laser.json.", gt=0)
+    pitch: Angle = Field(
+        0.0, description="Mounting misalignment: the laser axis turned about the camera x axis."
+    )
+    yaw: Angle = Field(0.0, description="Mounting misalignment: then about the camera y axis.")
+    offset: tuple[Length, Length] = Field(
+        (0.0, 0.0),
+        description="Mounting misalignment: the apex off the optical axis along camera x "
+        "(right) and y (down).",
+    )
+    leds: bool = Field(
+        True,
+        description="Whether the probe's LEDs are on with the laser; false renders the stripe "
+        "alone (dim them instead with probe.leds.intensity).",
+    )
+
+
 class Probe(_Model):
     """The inspection probe: camera, lights, how the camera sits and what carries it."""
 
@@ -393,6 +460,7 @@ class Probe(_Model):
         "none", description="What carries the camera; it is rendered and moves with the probe."
     )
     platform_size: Length = Field(0.01, description="Pole/rope radius or crawler half-width.", gt=0)
+    laser: Laser | None = Field(None, description="A laser ring projector (a profiler, 002).")
 
 
 # --------------------------------------------------------------------------- motion
@@ -423,12 +491,24 @@ class Bumps(_Model):
 
 
 class Motion(_Model):
-    """How the probe travels: along the centreline with speed changes, offset, tilt and shake."""
+    """How the probe travels: along the centreline with speed changes, offset, tilt and shake,
+    or in a robot's exact steps."""
 
+    kind: Literal["push", "steps"] = Field(
+        "push",
+        description="'push': continuous travel along the centreline at `speed` (by hand, a "
+        "crawler); 'steps': a robot advances the probe by `step` along its first optical axis "
+        "and stops for each frame (002): one frame per step, no blur, no shake.",
+    )
     start: Length = Field(0.0, description="Position along s of the first frame.", ge=0)
     length: Length | None = Field(None, description="Distance travelled.", gt=0)
     duration: Time | None = Field(None, description="Duration of the video.", gt=0)
-    speed: Speed = Field(description="Mean speed along the centreline.", gt=0)
+    speed: Speed | None = Field(
+        None, description="Mean speed along the centreline ('push': required).", gt=0
+    )
+    step: Length | None = Field(
+        None, description="Robot step along the optical axis ('steps': required).", gt=0
+    )
     speed_variation: float = Field(
         0.0,
         description="Speed stays within mean × (1 ± this); 1 is stop-and-go.",
@@ -451,11 +531,36 @@ class Motion(_Model):
 
     @model_validator(mode="after")
     def _extent(self) -> Motion:
+        if self.kind == "steps":
+            return self._steps()
         if (self.length is None) == (self.duration is None):
             raise ValueError("give exactly one of 'length' or 'duration'")
+        if self.speed is None:
+            raise ValueError("speed: required field is missing")
+        if self.step is not None:
+            raise ValueError("step: only a 'steps' motion takes a step")
         return self
 
+    def _steps(self) -> Motion:
+        if self.step is None:
+            raise ValueError("step: a 'steps' motion needs its step (e.g. '0.5 mm')")
+        if self.length is None or self.duration is not None or self.speed is not None:
+            raise ValueError("a 'steps' motion takes 'length' and 'step', not duration or speed")
+        # A robot's stops are exact: none of the hand-held wandering applies.
+        for name in ("speed_variation", "drift", "roll_drift"):
+            if getattr(self, name):
+                raise ValueError(f"{name}: a 'steps' motion has no {name}")
+        if self.shake or self.bumps is not None:
+            raise ValueError("a 'steps' motion has no shake or bumps")
+        return self
+
+    def step_count(self) -> int:
+        """Frames of a 'steps' motion: one at the start and one after each step."""
+        return int(math.floor(self.length / self.step + 1e-9)) + 1
+
     def travel(self) -> float:
+        if self.kind == "steps":
+            return (self.step_count() - 1) * self.step
         return self.length if self.length is not None else self.speed * self.duration
 
     def total_duration(self) -> float:
@@ -536,15 +641,33 @@ class Spec(_Model):
             raise ValueError("environment.daylight needs an open pipe start")
         if self.probe.platform == "crawler" and self.probe.mount != "axial":
             raise ValueError("probe.platform: a crawler carries an 'axial' camera")
+        if self.probe.laser is not None:
+            if self.probe.mount != "axial":
+                raise ValueError("probe.laser: a laser ring needs an 'axial' mount")
+            problem = laser_wall_check(self)
+            if problem:
+                raise ValueError(problem)
         return self
 
     def spec_hash(self) -> str:
         """Hash of the resolved spec: same hash, same dataset."""
-        # An unset tolerance is left out, so scenes from before the field keep their hash.
-        unset = {"tolerance"} if self.tolerance is None else set()
-        data = self.model_dump(mode="json", exclude=unset)
+        # Fields at their "absent" value are left out, so scenes from before them keep
+        # their hash.
+        data = self.model_dump(mode="json", exclude=self._new_defaults())
         blob = json.dumps(data, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    def _new_defaults(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        if self.tolerance is None:
+            out["tolerance"] = True
+        if self.pipe.ovality == 0 and self.pipe.ovality_angle == 0:
+            out["pipe"] = {"ovality": True, "ovality_angle": True}
+        if self.probe.laser is None:
+            out["probe"] = {"laser": True}
+        if self.motion.kind == "push" and self.motion.step is None:
+            out["motion"] = {"kind": True, "step": True}
+        return out
 
 
 # --------------------------------------------------------------------------- loading

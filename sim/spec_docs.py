@@ -79,6 +79,7 @@ DISPLAY = {
     "intensity": ("W/sr", 1.0),
     "radiance": ("W/m^2/sr", 1.0),
     "resolution": ("px/mm", 1e-3),
+    "power": ("mW", 1e3),
 }
 
 

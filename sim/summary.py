@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from .motion import frame_count
 from .spec import Spec
 
 
@@ -17,7 +18,11 @@ def scene_line(spec: Spec) -> str:
     )
     kinds = sorted({s.type for s in p.segments} - {"straight"})
     shape = f"{p.section} {size}" + (f" with {', '.join(kinds)}s" if kinds else "")
-    n = int(spec.motion.total_duration() * cam.frame_rate)
+    n = (
+        frame_count(spec)
+        if spec.motion.kind == "steps"
+        else int(spec.motion.total_duration() * cam.frame_rate)
+    )
     return (
         f"{spec.name:<16} {shape}, {p.length() * 1e3:g} mm {spec.wall.material}; "
         f"{cam.model} {cam.width}x{cam.height} @ {cam.frame_rate:g} Hz, {n} frames — "

@@ -36,6 +36,7 @@ DIMENSIONS: dict[str, tuple[str, str]] = {
     "intensity": ("W/sr", "0.05 W/sr"),
     "radiance": ("W/m**2/sr", "20 W/m^2/sr"),
     "resolution": ("px/m", "20 px/mm"),
+    "power": ("W", "5 mW"),
 }
 
 
@@ -95,3 +96,4 @@ Speed = _quantity_type("speed")
 Intensity = _quantity_type("intensity")
 Radiance = _quantity_type("radiance")
 Resolution = _quantity_type("resolution")
+Power = _quantity_type("power")
