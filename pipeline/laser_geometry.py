@@ -524,3 +524,27 @@ def _replace(
         offset_m=(float(offset[0]), float(offset[1])),
         opening_angle_deg=float(alpha),
     )
+
+
+def scan_for(
+    camera,
+    laser: Laser,
+    wall_radius: float,
+    n_angles: int,
+    step: float,
+    radius_range: tuple[float, float],
+    margin_px: float,
+    origin: np.ndarray | None = None,
+) -> RadialScan:
+    """The radial scan for a probe: lines from `origin` (default the principal point) to
+    the largest inscribed circle, the stripe expected where the nominal laser meets a wall
+    between radius_range × wall_radius from its axis (±margin_px)."""
+    if origin is None:
+        origin = np.array([camera.principal_point_x, camera.principal_point_y], float)
+    origin = np.asarray(origin, float)
+    phi = np.arange(n_angles) * (2 * np.pi / n_angles)
+    lo, hi = radius_range
+    band = expected_band(
+        camera, laser, origin, phi, (lo * wall_radius, hi * wall_radius), margin_px
+    )
+    return radial_scan(camera.width, camera.height, origin, n_angles, step, band=band)

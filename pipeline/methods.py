@@ -87,6 +87,17 @@ METHODS: dict[str, Method] = {
     "panoramic-front-view": panoramic(
         "front-view", "000's CCTV-like baseline: one view along the pipe only"
     ),
+    "laser-profile": Method(
+        "002: laser ring profiler stepped by a robot (Summan et al.): calibration, radial "
+        "line scan, triangulation, fitted rings placed by the robot's steps, stacked",
+        (
+            Step("laser_calibrate", "reference-pipe"),
+            Step("laser_rings", "radial-scan"),
+            Step("laser_profiles", "plane-fit"),
+            Step("laser_poses", "robot-steps"),
+            Step("laser_surface", "stacked-rings"),
+        ),
+    ),
     "pycolmap-panorama": Method(
         "the peer: pycolmap.panorama (COLMAP's panorama SfM example) on the same frames",
         (
