@@ -49,6 +49,12 @@ class Piece:
 class Centreline:
     pieces: tuple[Piece, ...]
     section: str
+    ovality: float = 0.0  # round sections: (Dmax - Dmin) / D, an ellipse of mean diameter D
+    ovality_angle: float = 0.0  # θ of the major axis
+
+    @property
+    def oval(self) -> tuple[float, float]:
+        return self.ovality, self.ovality_angle
 
     @property
     def length(self) -> float:
@@ -96,7 +102,9 @@ class Centreline:
     def perimeter(self, s: np.ndarray) -> np.ndarray:
         wh = self.size(s)
         if self.section == "round":
-            return math.pi * wh[:, 0]
+            # Ramanujan's ellipse perimeter, semi-axes D/2 (1 ± ovality/2).
+            h = (self.ovality / 2) ** 2
+            return math.pi * wh[:, 0] * (1 + 3 * h / (10 + math.sqrt(4 - 3 * h)))
         return 2.0 * (wh[:, 0] + wh[:, 1])
 
     def breakpoints(self) -> np.ndarray:
@@ -152,7 +160,7 @@ def build_centreline(pipe: Pipe) -> Centreline:
         u = u_end - u_end.dot(t) * t
         u /= np.linalg.norm(u)
         p, s0 = p_end, s0 + length
-    return Centreline(tuple(pieces), pipe.section)
+    return Centreline(tuple(pieces), pipe.section, pipe.ovality, pipe.ovality_angle)
 
 
 def sample_centreline(cl: Centreline, spacing: float) -> dict:

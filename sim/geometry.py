@@ -80,24 +80,53 @@ def _unit_box(f: np.ndarray, sizes: np.ndarray) -> np.ndarray:
     return box_point(f, w, h) / np.array([w, h])
 
 
-def section_xy(section: str, f: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+def _oval_axes(oval: tuple[float, float]) -> tuple[float, float, np.ndarray, np.ndarray]:
+    """Relative semi-axes (a, b) of an oval section and its major and minor directions."""
+    o, angle = oval
+    major = np.array([math.sin(angle), math.cos(angle)])
+    minor = np.array([math.cos(angle), -math.sin(angle)])  # θ = angle + 90°
+    return 1 + o / 2, 1 - o / 2, major, minor
+
+
+def oval_radius(phi: np.ndarray, oval: tuple[float, float]) -> np.ndarray:
+    """Radius of the oval section at polar angle θ = phi, relative to D / 2."""
+    a, b, _, _ = _oval_axes(oval)
+    psi = phi - oval[1]
+    return a * b / np.sqrt((b * np.cos(psi)) ** 2 + (a * np.sin(psi)) ** 2)
+
+
+def section_xy(
+    section: str, f: np.ndarray, sizes: np.ndarray, oval: tuple[float, float] = (0.0, 0.0)
+) -> np.ndarray:
     """Section-plane points (x right, y up) at perimeter fractions f for sizes (w, h).
 
     f (...) and sizes (..., 2) broadcast: f[None, :] with sizes[:, None] gives a grid.
+    An oval round section keeps θ = 2π f as the polar angle of its points (the atlas'
+    columns stay at their θ) and puts them on the ellipse.
     """
     f = np.asarray(f, dtype=np.float64)
     sizes = np.asarray(sizes, dtype=np.float64)
     if section == "round":
         phi = 2 * math.pi * f
-        return 0.5 * sizes[..., :1] * np.stack([np.sin(phi), np.cos(phi)], axis=-1)
+        r = 0.5 * sizes[..., :1]
+        if oval[0]:
+            r = r * oval_radius(phi, oval)[..., None]
+        return r * np.stack([np.sin(phi), np.cos(phi)], axis=-1)
     return _unit_box(f, sizes) * sizes
 
 
-def section_normal_xy(section: str, f: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+def section_normal_xy(
+    section: str, f: np.ndarray, sizes: np.ndarray, oval: tuple[float, float] = (0.0, 0.0)
+) -> np.ndarray:
     """Outward unit normals in the section plane at perimeter fractions f."""
     f = np.asarray(f, dtype=np.float64)
     if section == "round":
         phi = 2 * math.pi * f
+        if oval[0]:  # the gradient of the ellipse's implicit equation
+            a, b, major, minor = _oval_axes(oval)
+            psi = (phi - oval[1])[..., None]
+            n = np.cos(psi) / a**2 * major + np.sin(psi) / b**2 * minor
+            return n / np.linalg.norm(n, axis=-1, keepdims=True)
         return np.stack([np.sin(phi), np.cos(phi)], axis=-1)
     w, h = np.reshape(sizes, (-1, 2))[0]
     return box_normal(f, w, h)
@@ -121,13 +150,13 @@ def section_world(cl: Centreline, s: np.ndarray, xy: np.ndarray) -> np.ndarray:
 def wall_points(spec: Spec, cl: Centreline, s: np.ndarray, f: np.ndarray) -> np.ndarray:
     """Undisplaced wall points at paired (s, f) samples, shape (N, 3)."""
     s = np.atleast_1d(np.asarray(s, dtype=np.float64))
-    return section_world(cl, s, section_xy(spec.pipe.section, f, cl.size(s)))
+    return section_world(cl, s, section_xy(spec.pipe.section, f, cl.size(s), cl.oval))
 
 
 def wall_normals(spec: Spec, cl: Centreline, s: np.ndarray, f: np.ndarray) -> np.ndarray:
     """Outward wall normals (into the wall) at paired (s, f) samples, shape (N, 3)."""
     s = np.atleast_1d(np.asarray(s, dtype=np.float64))
-    nxy = section_normal_xy(spec.pipe.section, f, cl.size(s))
+    nxy = section_normal_xy(spec.pipe.section, f, cl.size(s), cl.oval)
     _, tan, ups = cl.frames(s)
     return nxy[:, :1] * np.cross(tan, ups) + nxy[:, 1:] * ups
 
@@ -287,10 +316,10 @@ def build_wall(
     """The inner wall: displaced grid, with holes and slots cut and their side walls added."""
     rows, cols = wall_samples(spec, cl, edge)
     sizes = cl.size(rows)
-    xy = section_xy(spec.pipe.section, cols[None, :], sizes[:, None])
+    xy = section_xy(spec.pipe.section, cols[None, :], sizes[:, None], cl.oval)
     if displacement is not None:
         disp = sample_map(grid, displacement, rows, cols)
-        nxy = _displacement_directions(spec, cols)
+        nxy = _displacement_directions(spec, cols, cl.oval)
         xy = xy - disp[..., None] * nxy[None]
     verts = section_world(cl, rows, xy).reshape(-1, 3)
     uv = np.stack(np.meshgrid(cols, rows / cl.length, indexing="xy"), -1).reshape(-1, 2)
@@ -306,10 +335,12 @@ def build_wall(
     return concat_meshes([mesh, *walls])
 
 
-def _displacement_directions(spec: Spec, cols: np.ndarray) -> np.ndarray:
+def _displacement_directions(
+    spec: Spec, cols: np.ndarray, oval: tuple[float, float] = (0.0, 0.0)
+) -> np.ndarray:
     """Section-plane directions vertices move along; both copies of a box corner share one."""
     if spec.pipe.section == "round":
-        return section_normal_xy("round", cols, None)
+        return section_normal_xy("round", cols, None, oval)
     w, h = spec.pipe.width, spec.pipe.height
     nxy = section_normal_xy("box", cols, np.array([w, h]))
     at_corner = np.min(np.abs(cols[:, None] - box_corner_fractions(w, h)[None]), axis=1) < 1e-9
@@ -406,7 +437,7 @@ def build_cap(spec: Spec, cl: Centreline, at_end: bool, rings: int = 16) -> TriM
     size = cl.size(s)
     _, cols = wall_samples(spec, cl, edge=float(cl.perimeter(s)[0]) / 256)
     f = np.unique(cols[cols < 1.0])  # the wall's own columns: no gap at the rim
-    rim = section_xy(spec.pipe.section, f, size)  # (C, 2)
+    rim = section_xy(spec.pipe.section, f, size, cl.oval)  # (C, 2)
     scale = np.linspace(1.0, 0.0, rings + 1)[:-1]
     xy = np.concatenate([(scale[:, None, None] * rim[None]).reshape(-1, 2), np.zeros((1, 2))])
     verts = section_world(cl, np.full(len(xy), s[0]), xy)

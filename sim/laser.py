@@ -49,8 +49,10 @@ def laser_geometry(spec: Spec, nominal: bool = False) -> LaserGeometry:
 
 
 def nominal_wall_radius(spec: Spec) -> float:
-    """Distance from the axis to the wall the stripe width is specified on (m)."""
-    return spec.pipe.min_half_size()
+    """Distance from the axis to the wall the stripe width is specified on: the nominal
+    half size where the pipe starts (m)."""
+    pipe = spec.pipe
+    return (pipe.diameter or min(pipe.width, pipe.height)) / 2
 
 
 def sheet_sigma(spec: Spec) -> float:
@@ -120,7 +122,8 @@ def laser_wall_check(spec: Spec) -> str | None:
     probe on the axis: every azimuth of the ring must meet it inside the image.
     """
     las = spec.probe.laser
-    radii = {spec.pipe.min_half_size(), spec.pipe.max_size() / 2}
+    o = spec.pipe.ovality / 2
+    radii = {spec.pipe.min_half_size(), spec.pipe.max_size() / 2 * (1 + o)}
     if math.hypot(*las.offset) >= min(radii):
         return "probe.laser.offset: the laser apex lies outside the pipe"
     phi = stripe_azimuths(_CHECK_AZIMUTHS)

@@ -28,6 +28,7 @@ from .wall import WallMaps
 SAMPLER = "multijitter"  # at 4 spp about as clean as 16 spp of independent samples
 WATER_COLOUR_CLEAR = np.array([0.02, 0.025, 0.02])
 WATER_COLOUR_MUDDY = np.array([0.16, 0.12, 0.07])
+LASER_MIN_DEPTH = 3
 
 
 def _bitmap(data: np.ndarray) -> dict:
@@ -191,9 +192,13 @@ def scene_dict(model: SceneModel, laser_pass: bool = False) -> dict:
     `laser_pass`: the same scene lit by the probe's laser alone.
     """
     spec = model.spec
+    # The laser's light always gets one bounce: its glossy reflections (ghost rings) are
+    # part of what an extractor must reject, and a thin stripe seen in a mirror-like wall
+    # is sampled well where the LEDs' broad glints would be fireflies.
+    depth = max(spec.render.max_depth, LASER_MIN_DEPTH) if laser_pass else spec.render.max_depth
     d: dict = {
         "type": "scene",
-        "integrator": {"type": "path", "max_depth": spec.render.max_depth, "rr_depth": 64},
+        "integrator": {"type": "path", "max_depth": depth, "rr_depth": 64},
         "sensor": _sensor(model),
     }
     for surf in model.surfaces:

@@ -161,7 +161,7 @@ class Pipe(_Model):
         for seg in self.segments:
             if isinstance(seg, Reducer):
                 halves.append((seg.diameter or min(seg.width, seg.height)) / 2)
-        return min(halves)
+        return min(halves) * (1 - self.ovality / 2)  # an oval's minor semi-axis
 
     def length(self) -> float:
         """Total centreline length (m)."""

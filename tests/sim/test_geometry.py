@@ -16,6 +16,8 @@ from sim.geometry import (
     build_cap,
     build_wall,
     mesh_edge,
+    section_normal_xy,
+    section_xy,
     wall_points,
 )
 from sim.spec import parse_spec
@@ -157,3 +159,34 @@ def test_dent_displaces_the_wall_inward(tiny_dict):
     near = np.abs(mesh.vertices[:, 0] - 0.1) < 0.5 * 20 / grid.px_per_m
     radius = np.hypot(mesh.vertices[near, 1], mesh.vertices[near, 2])
     assert radius == pytest.approx(np.full(near.sum(), 0.0065), abs=1e-6)
+
+
+def test_ovality_shapes_the_wall_as_specified():
+    import tomllib
+
+    from sim.spec import SCENES_DIR
+
+    data = tomllib.loads((SCENES_DIR / "tiny.toml").read_text())
+    data["defects"] = []
+    data["pipe"].update(ovality=0.04, ovality_angle="30 deg")
+    spec = parse_spec(data)
+    cl = build_centreline(spec.pipe)
+    rows, cols = np.array([0.05]), np.linspace(0, 1, 721)[:-1]
+    xy = section_xy("round", cols, cl.size(rows), cl.oval)
+    radius = np.hypot(xy[:, 0], xy[:, 1])
+    d = spec.pipe.diameter
+    # (Dmax - Dmin) / D as specified, Dmax along θ = 30°, the mean diameter kept.
+    dmax, dmin = 2 * radius.max(), 2 * radius.min()
+    assert abs((dmax - dmin) / d - 0.04) < 1e-6 and abs((dmax + dmin) / 2 - d) < 1e-9
+    assert abs(cols[np.argmax(radius)] * 360 % 180 - 30) < 0.6
+    # The mesh follows (away from the dent-free wall's relief) and its normals are the
+    # ellipse's: square to the wall's tangent around the section.
+    mesh = build_wall(spec, cl, atlas_grid(spec, cl), None, mesh_edge(cl))
+    pts, tan, ups = cl.frames(np.array([0.05]))
+    v = mesh.vertices - pts[0]
+    v -= np.outer(v @ tan[0], tan[0])
+    r_mesh = np.linalg.norm(v, axis=1)
+    assert abs(2 * r_mesh.max() - dmax) < 1e-6 and abs(2 * r_mesh.min() - dmin) < 1e-6
+    n = section_normal_xy("round", cols, None, cl.oval)
+    t = np.roll(xy, -1, axis=0) - np.roll(xy, 1, axis=0)
+    assert np.abs((n * t).sum(-1)).max() < 1e-6
