@@ -132,8 +132,13 @@ def fit_metrics(truth: Truth, fit: dict[str, Any], sim: Similarity) -> list[Metr
 # --------------------------------------------------------------------------- surface
 
 
-def traversed_range(truth: Truth) -> tuple[float, float]:
-    s = truth.project_to_centreline(truth.poses[:, :3, 3])
+def traversed_range(truth: Truth, by_laser: bool = False) -> tuple[float, float]:
+    """The wall the probe measured: between its first and last camera, or for a laser
+    profiler's outputs, between the first and last ring it lit (ahead of the camera)."""
+    points = truth.lit_points() if by_laser else np.zeros((0, 3))
+    if not len(points):
+        points = truth.poses[:, :3, 3]
+    s = truth.project_to_centreline(points)
     return float(s.min()), float(s.max())
 
 
@@ -389,8 +394,7 @@ def deviation_metrics(truth: Truth, prof: Profiles, traj: Trajectory) -> list[Me
     points = np.concatenate([prof.ring(k, "points_world") for k in np.flatnonzero(usable)])
     points = align.apply(points[np.isfinite(points).all(1)])
     tau = truth.tolerance()
-    s_range = traversed_range(truth)
-    wall = truth_wall_points(truth, *s_range, spacing=tau / 2)
+    wall = truth_wall_points(truth, *traversed_range(truth, by_laser=True), spacing=tau / 2)
     move, info = icp_refine(points, wall, tau)
     dev = signed_deviation(points @ move[:3, :3].T + move[:3, 3], truth)
     params = {
@@ -448,7 +452,7 @@ def score(truth: Truth, outputs: Outputs, floor: Panorama | str | None = None) -
         aligned = sim is not None
         if sim is None:
             log.warning("%s: fewer than 3 poses, no alignment to the truth", outputs.label)
-    s_range = traversed_range(truth)
+    s_range = traversed_range(truth, by_laser=outputs.profiles is not None)
     truth_area = wall_area(np.array(truth.centreline["s"]), truth.perimeters(), *s_range)
     metrics.append(Metric("surface.truth_area", truth_area, {"s_range_m": list(s_range)}))
     scored = Scored(metrics, s_range=s_range, tau=truth.tolerance())

@@ -98,6 +98,13 @@ class Truth:
         except InputError as exc:
             raise ScoreError(str(exc)) from None
 
+    def lit_points(self) -> np.ndarray:
+        """Every frame's lit curve on the wall (world, m); empty without a laser."""
+        rings = [self.stripe(i) for i in range(len(self.poses))] if self.laser else []
+        points = [r["points"] for r in rings if r is not None]
+        points = np.concatenate(points) if points else np.zeros((0, 3))
+        return points[np.isfinite(points).all(1)]
+
     def atlas(self) -> np.ndarray:
         return read_png(self.root / DATASET.atlas)
 
