@@ -29,6 +29,7 @@ from formats.names import frame_name
 from formats.versions import versions
 from formats.video import write_video
 
+from .calibration import CLIP, TARGET, render_calibration
 from .camera_models import pixel_rays
 from .centreline import build_centreline
 from .dataset import write_observed_static, write_truth_static
@@ -182,6 +183,10 @@ def render_dataset(
         spec.probe.camera.frame_rate,
     )
     write_json(partial / DATASET.truth / DATASET.exposure, {"frame_factor": factors})
+    laser = spec.probe.laser
+    clip = partial / DATASET.observed / DATASET.calibration / CLIP / TARGET
+    if laser is not None and laser.calibration is not None and not clip.exists():
+        render_calibration(spec, partial)
     write_json(
         partial / DATASET.metadata,
         {

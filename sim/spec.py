@@ -401,6 +401,22 @@ class Leds(_Model):
     )
 
 
+class LaserCalibration(_Model):
+    """A calibration clip of the laser (002): the probe on translation stages, co-linear
+    with a 3D-printed reference pipe of known diameter with recesses at known places,
+    stepped along its axis; rendered into observed/calibration/laser/."""
+
+    diameter: Length = Field(description="Inner diameter of the reference pipe.", gt=0)
+    length: Length = Field(0.12, description="Length of the reference pipe.", gt=0)
+    recesses: int = Field(8, description="Recesses around the wall, one ring of them.", ge=0)
+    recess_diameter: Length = Field(0.004, description="Diameter of each recess.", gt=0)
+    recess_depth: Length = Field(0.001, description="Depth of each recess.", gt=0)
+    recess_s: Length = Field(0.06, description="Position of the recess ring along the pipe.")
+    start: Length = Field(0.01, description="Camera position along the pipe at frame 0.")
+    step: Length = Field(0.0005, description="Stage step between frames.", gt=0)
+    frames: int = Field(20, description="Frames of the clip.", ge=1)
+
+
 class Laser(_Model):
     """A laser ring projector on the probe (002): a cone of light from an apex ahead of the
     lens (a plane square to the axis at 180 deg), rendered by Mitsuba, moving with the probe.
@@ -442,6 +458,9 @@ class Laser(_Model):
         True,
         description="Whether the probe's LEDs are on with the laser; false renders the stripe "
         "alone (dim them instead with probe.leds.intensity).",
+    )
+    calibration: LaserCalibration | None = Field(
+        None, description="Render a calibration clip in a reference pipe as well."
     )
 
 

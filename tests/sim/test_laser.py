@@ -173,3 +173,16 @@ def test_steps_match_the_truth_trajectory(laser_dataset):
     assert np.allclose(moved @ z0, steps.positions_m, atol=1e-7)
     assert np.allclose(np.cross(moved, z0), 0, atol=1e-7)  # straight along the optical axis
     assert np.allclose(poses[:, :3, :3], poses[0][:3, :3], atol=1e-9)  # no shake
+
+
+def test_calibration_clip_describes_its_reference_pipe(laser_dataset):
+    import json
+
+    from formats.video import count_frames
+
+    clip = laser_dataset / "observed" / "calibration" / "laser"
+    target = json.loads((clip / "target.json").read_text())
+    assert count_frames(clip / "video.mp4") == 4
+    assert target["pipe"]["diameter_m"] == pytest.approx(0.022)
+    assert len(target["features"]) == 6 and target["features"][0]["s_m"] == pytest.approx(0.02)
+    assert np.allclose(target["stages"]["positions_m"], 0.008 + 0.0005 * np.arange(4))
