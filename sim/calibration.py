@@ -22,20 +22,12 @@ In the pipe frame s runs along the axis from the pipe's start and θ from the to
 
 from __future__ import annotations
 
-import logging
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from formats.files import write_json
-from formats.layout import DATASET
-from formats.video import write_video
-
 from .seeding import stream_seed
 from .spec import Environment, Motion, Pipe, Pit, Spec, Wall
-
-log = logging.getLogger(__name__)
 
 CLIP = "laser"  # observed/calibration/laser/
 TARGET = "target.json"
@@ -116,23 +108,3 @@ def target_json(ref: Spec, positions: np.ndarray) -> dict[str, Any]:
         },
         "frame_rate_hz": ref.probe.camera.frame_rate,
     }
-
-
-def render_calibration(spec: Spec, root: Path) -> None:
-    """Render the clip into root/observed/calibration/laser/ (video.mp4, target.json)."""
-    from .motion import frame_times
-    from .render import FrameRenderer
-    from .scene import build_scene_model
-
-    ref = reference_spec(spec)
-    model = build_scene_model(ref)
-    times = frame_times(ref)
-    renderer = FrameRenderer(model, times)
-    out = root / DATASET.observed / DATASET.calibration / CLIP
-    frames = (renderer.render(k)[0] for k in range(len(times)))
-    write_video(out / DATASET.video, frames, ref.probe.camera.frame_rate)
-    positions = ref.motion.start + np.arange(len(times)) * ref.motion.step
-    write_json(out / TARGET, target_json(ref, positions))
-    log.info(
-        "laser calibration clip: %d frames in a %.4g mm pipe", len(times), ref.pipe.diameter * 1e3
-    )

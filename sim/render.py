@@ -29,7 +29,7 @@ from formats.names import frame_name
 from formats.versions import versions
 from formats.video import write_video
 
-from .calibration import CLIP, TARGET, render_calibration
+from .calibration import CLIP, TARGET, reference_spec, target_json
 from .camera_models import pixel_rays
 from .centreline import build_centreline
 from .dataset import write_observed_static, write_truth_static
@@ -227,3 +227,19 @@ def _publish(partial: Path, out: Path) -> None:
     partial.rename(out)
     if old is not None:
         shutil.rmtree(old)
+
+
+def render_calibration(spec: Spec, root: Path) -> None:
+    """Render the clip into root/observed/calibration/laser/ (video.mp4, target.json)."""
+    ref = reference_spec(spec)
+    model = build_scene_model(ref)
+    times = frame_times(ref)
+    renderer = FrameRenderer(model, times)
+    out = root / DATASET.observed / DATASET.calibration / CLIP
+    frames = (renderer.render(k)[0] for k in range(len(times)))
+    write_video(out / DATASET.video, frames, ref.probe.camera.frame_rate)
+    positions = ref.motion.start + np.arange(len(times)) * ref.motion.step
+    write_json(out / TARGET, target_json(ref, positions))
+    log.info(
+        "laser calibration clip: %d frames in a %.4g mm pipe", len(times), ref.pipe.diameter * 1e3
+    )

@@ -31,13 +31,27 @@ def is_module(name: str) -> bool:
     return is_package(name) or (ROOT / Path(*name.split("."))).with_suffix(".py").is_file()
 
 
-def imports_of(path: Path) -> set[str]:
+def typing_only_nodes(tree: ast.AST) -> set[int]:
+    """ids of the nodes under `if TYPE_CHECKING:`: imports for annotations only."""
+    out: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            out |= {id(n) for child in node.body for n in ast.walk(child)}
+    return out
+
+
+def imports_of(path: Path, typing_only: bool = True) -> set[str]:
     """Modules of the tree that a file imports (anywhere in it: lazy imports count), and
-    the top-level names of everything else it imports."""
+    the top-level names of everything else it imports; without `typing_only`, leaving out
+    the imports under `if TYPE_CHECKING:`, which never run."""
     here = module_name(path)
     package = here if path.name == "__init__.py" else here.rpartition(".")[0]
     out: set[str] = set()
-    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+    tree = ast.parse(path.read_text(), filename=str(path))
+    skip = set() if typing_only else typing_only_nodes(tree)
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
         if isinstance(node, ast.Import):
             out |= {alias.name for alias in node.names}
         elif isinstance(node, ast.ImportFrom):
@@ -105,7 +119,12 @@ def test_stages_never_import_each_other():
 
 def import_graph() -> dict[str, set[str]]:
     ours = {module_name(f) for f in tree_files()}
-    return {module_name(f): imports_of(f) & ours - {module_name(f)} for f in tree_files()}
+    # Annotation-only imports (under `if TYPE_CHECKING:`) never run, so they make no
+    # cycle; every import that can run, lazy ones included, does.
+    return {
+        module_name(f): imports_of(f, typing_only=False) & ours - {module_name(f)}
+        for f in tree_files()
+    }
 
 
 def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -138,6 +157,20 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
         if v not in index:
             visit(v)
     return out
+
+
+def test_annotation_only_imports_are_told_apart():
+    tree = ast.parse(
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import a\nimport b\n"
+    )
+    skipped = typing_only_nodes(tree)
+    names = {n.names[0].name for n in ast.walk(tree) if isinstance(n, ast.Import)}
+    kept = {
+        n.names[0].name
+        for n in ast.walk(tree)
+        if isinstance(n, ast.Import) and id(n) not in skipped
+    }
+    assert names == {"a", "b"} and kept == {"b"}
 
 
 def test_the_cycle_finder_finds_a_cycle():
