@@ -154,3 +154,45 @@ def read_stripe(path: Path) -> dict[str, np.ndarray]:
     except (KeyError, ValueError, OSError) as exc:
         raise InputError(f"{path}: not a stripe file with {STRIPE_KEYS} ({exc})") from None
     return out
+
+
+@dataclass(frozen=True)
+class CalibrationTarget:
+    """A laser calibration clip's reference pipe (`observed/calibration/laser/target.json`):
+    a straight round pipe of known diameter, the camera on its axis looking along it at a
+    known stage position per clip frame (docs/simulator.md)."""
+
+    diameter_m: float
+    positions_m: np.ndarray  # camera centre along the pipe axis, per clip frame
+    features: list[dict[str, Any]]
+
+    def pipe_from_cam(self, frame: int) -> np.ndarray:
+        """The pose of the camera in the pipe's frame (axis z through the origin)."""
+        pose = np.eye(4)
+        pose[2, 3] = self.positions_m[frame]
+        return pose
+
+
+def read_calibration_target(path: Path) -> CalibrationTarget:
+    path = Path(path)
+    data = read_json_object(path, "a laser calibration target (pipe, stages)")
+    pipe = data.get("pipe")
+    if not isinstance(pipe, dict) or pipe.get("section", "round") != "round":
+        raise InputError(f"{path}: field 'pipe' must describe a round reference pipe")
+    d = pipe.get("diameter_m")
+    if isinstance(d, bool) or not isinstance(d, int | float) or not d > 0:
+        raise InputError(f"{path}: field 'pipe.diameter_m' must be a number > 0 (metres)")
+    stages = data.get("stages")
+    positions = stages.get("positions_m") if isinstance(stages, dict) else None
+    if (
+        not isinstance(positions, list)
+        or not positions
+        or not all(isinstance(p, int | float) and not isinstance(p, bool) for p in positions)
+    ):
+        raise InputError(
+            f"{path}: field 'stages.positions_m' must be a non-empty list of numbers (metres)"
+        )
+    features = data.get("features", [])
+    if not isinstance(features, list):
+        raise InputError(f"{path}: field 'features' must be a list")
+    return CalibrationTarget(float(d), np.asarray(positions, float), features)

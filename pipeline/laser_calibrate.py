@@ -9,9 +9,9 @@ laser surface in the camera frame; the plane (or cone) is fitted to them
 (laser_geometry.calibrate_laser). Without a clip the nominal laser.json is used and
 `laser_calibration.json` says so.
 
-The clip folder holds `video.mp4`, `target.json` ({"diameter_m": …}, the reference pipe)
-and `poses.tum`, the pipe_from_cam pose of every clip frame (TUM: world = the pipe's
-frame, its axis along z through the origin).
+The clip folder holds `video.mp4` and `target.json` (formats.laser.CalibrationTarget:
+the reference pipe's diameter, and the stage position of the camera on its axis for every
+clip frame; docs/simulator.md).
 """
 
 from __future__ import annotations
@@ -25,11 +25,10 @@ import numpy as np
 from pydantic import Field
 
 from formats.errors import InputError
-from formats.files import read_json_object, write_json
-from formats.laser import laser_dict, read_laser, write_laser
+from formats.files import write_json
+from formats.laser import laser_dict, read_calibration_target, read_laser, write_laser
 from formats.layout import DATASET, RUN
 from formats.observed import read_camera
-from formats.tum import read_tum
 
 from .laser_geometry import RingConf, calibrate_laser, scan_for, stripe_points_in_pipe
 from .laser_video import video_rings
@@ -64,23 +63,26 @@ confs = {"reference-pipe": Conf(), "nominal": Conf(use_clip=False)}
 
 
 def calibrate_from_clip(conf: Conf, clip: Path, camera, nominal) -> tuple:
-    target = read_json_object(clip / "target.json", "a reference pipe {diameter_m}")
-    d = target.get("diameter_m")
-    if not isinstance(d, int | float) or isinstance(d, bool) or not d > 0:
-        raise InputError(f"{clip / 'target.json'}: field 'diameter_m' must be a number > 0")
-    _, _, poses = read_tum(clip / "poses.tum")
-    scan = scan_for(camera, nominal, d / 2, conf.n_angles, 0.5, conf.band, 3.0)
+    target = read_calibration_target(clip / "target.json")
+    radius = target.diameter_m / 2
+    scan = scan_for(camera, nominal, radius, conf.n_angles, 0.5, conf.band, 3.0)
     points = []
-    for index, radius in video_rings(clip / DATASET.video, scan, RingConf()):
-        if index >= len(poses):
-            raise InputError(f"{clip / 'poses.tum'}: no pose for clip frame {index}")
-        ok = np.isfinite(radius)
-        pix = scan.pixels(radius)[ok]
-        points.append(stripe_points_in_pipe(camera, pix, poses[index], d / 2))
+    for index, found in video_rings(clip / DATASET.video, scan, RingConf()):
+        if index >= len(target.positions_m):
+            raise InputError(
+                f"{clip / 'target.json'}: field 'stages.positions_m' has no position for clip "
+                f"frame {index} ({len(target.positions_m)} given)"
+            )
+        ok = np.isfinite(found)
+        pix = scan.pixels(found)[ok]
+        points.append(stripe_points_in_pipe(camera, pix, target.pipe_from_cam(index), radius))
     pts = np.concatenate(points) if points else np.zeros((0, 3))
     pts = pts[np.isfinite(pts).all(1)]
     if len(pts) < conf.min_points:
-        raise InputError(f"{clip}: only {len(pts)} stripe points on the reference pipe")
+        raise InputError(
+            f"{clip}: only {len(pts)} stripe points on the reference pipe in {len(points)} "
+            f"frames (needs {conf.min_points})"
+        )
     return calibrate_laser(pts, nominal, conf.fit_opening_angle), len(points)
 
 

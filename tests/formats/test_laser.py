@@ -77,3 +77,24 @@ def test_robot_steps_round_trip_and_bad_fields(tmp_path):
     path.write_text(json.dumps({"step_m": "0.5 mm", "positions_m": [0]}))
     with pytest.raises(InputError, match="field 'step_m'"):
         read_steps(path)
+
+
+def test_calibration_target_gives_the_stage_poses_and_refuses_bad_fields(tmp_path):
+    from formats.laser import read_calibration_target
+
+    path = tmp_path / "target.json"
+    good = {
+        "pipe": {"section": "round", "diameter_m": 0.076},
+        "stages": {"positions_m": [0.01, 0.0105]},
+    }
+    path.write_text(json.dumps(good))
+    target = read_calibration_target(path)
+    assert target.diameter_m == 0.076 and target.pipe_from_cam(1)[2, 3] == 0.0105
+    for bad, field in (
+        ({**good, "pipe": {"diameter_m": -1}}, "pipe.diameter_m"),
+        ({**good, "pipe": {"section": "box", "diameter_m": 0.07}}, "pipe"),
+        ({**good, "stages": {"positions_m": []}}, "stages.positions_m"),
+    ):
+        path.write_text(json.dumps(bad))
+        with pytest.raises(InputError, match=f"field '{field}'"):
+            read_calibration_target(path)
