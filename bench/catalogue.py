@@ -337,16 +337,18 @@ METRICS: tuple[MetricInfo, ...] = (
         "profile.diameter_error",
         "m",
         "lower",
-        "Median absolute error of the rings' diameters (least-squares circle), against the "
-        "same fit of the truth's lit curve in the same frame.",
+        "Median absolute error of the rings' diameters as the profiler reports them, "
+        "against the true section's mean diameter at the ring (without reported diameters: "
+        "a least-squares circle of the points against the same fit of the truth's lit curve).",
         label="ring diameter error",
     ),
     _m(
         "profile.ovality_error",
         "1",
         "lower",
-        "Median absolute error of the rings' ovality, (Dmax − Dmin) / Dmean of a conic fit, "
-        "against the same fit of the truth's lit curve.",
+        "Median absolute error of the rings' ovality, (Dmax − Dmin) / Dmean, as reported "
+        "against the scene's (without reported ovalities: a conic fit of the points against "
+        "the same fit of the truth's lit curve).",
     ),
     _m(
         "profile.calibration_baseline_error",

@@ -63,6 +63,8 @@ PROFILE_KEYS = (
     "points_cam",
     "points_world",
 )
+# Per frame, where the profiler reports them: its ring diameters, ovalities, centres.
+PROFILE_OPTIONAL = ("diameter", "ovality", "centre_world")
 
 
 @dataclass(frozen=True)
@@ -222,7 +224,7 @@ def read_profiles(path: Path, laser_json: Path | None = None) -> Profiles:
             missing = [k for k in PROFILE_KEYS if k not in data]
             if missing:
                 raise ScoreError(f"{path}: no {', '.join(missing)} (expected {PROFILE_KEYS})")
-            arrays = {k: data[k] for k in PROFILE_KEYS}
+            arrays = {k: data[k] for k in (*PROFILE_KEYS, *PROFILE_OPTIONAL) if k in data}
     except (OSError, ValueError) as exc:
         raise ScoreError(f"{path}: not a profiles .npz file ({exc})") from None
     n_frames, n_points = len(arrays["frame"]), len(arrays["points_cam"])

@@ -305,8 +305,8 @@ def with_floor(metrics: list[Metric], floor: list[Metric] | str) -> None:
 
 def profile_metrics(truth: Truth, prof: Profiles, traj: Trajectory | None) -> list[Metric]:
     """profile.*: usable rings, stripe extraction against the truth projection, ring
-    diameter and ovality against the same fit of the truth's lit curve, the laser's
-    calibration against the truth's, and GOM-style deviations of the placed rings."""
+    diameter and ovality, the laser's calibration against the truth's, and GOM-style
+    deviations of the placed rings."""
     usable = prof.arrays["usable"].astype(bool)
     reasons = Counter(str(r) for r, u in zip(prof.arrays["reason"], usable, strict=True) if not u)
     metrics = [
@@ -316,18 +316,23 @@ def profile_metrics(truth: Truth, prof: Profiles, traj: Trajectory | None) -> li
             {"frames": len(usable), "usable": int(usable.sum()), "reasons": dict(reasons)},
         )
     ]
-    metrics += ring_metrics(truth, prof, np.flatnonzero(usable))
+    align = None
+    if traj is not None and len(traj.frames) and usable.any():
+        align = rigid_from_poses(traj.poses, truth.poses[traj.frames])
+    metrics += ring_metrics(truth, prof, np.flatnonzero(usable), align)
     if prof.laser is not None and truth.laser is not None:
         metrics += calibration_metrics(prof.laser, truth.laser)
-    if traj is not None and usable.any():
-        metrics += deviation_metrics(truth, prof, traj)
+    if align is not None:
+        metrics += deviation_metrics(truth, prof, align)
     return metrics
 
 
-def ring_metrics(truth: Truth, prof: Profiles, usable: np.ndarray) -> list[Metric]:
-    """Extraction error (px) and ring size errors, frame by frame where the truth has
-    the frame's stripe."""
-    pixel_err, diameter_err, ovality_err = [], [], []
+def ring_metrics(truth: Truth, prof: Profiles, usable: np.ndarray, align) -> list[Metric]:
+    """Extraction error (px) against the frame's truth stripe, and the rings' diameter and
+    ovality: as the method reports them (profiles.npz `diameter`, `ovality`) against the
+    pipe's at the ring, else by one fit of its points against the same fit of the truth's
+    lit curve."""
+    pixel_err, same_fit = [], {"diameter": [], "ovality": []}
     for k in usable:
         stripe = truth.stripe(int(prof.frames[k]))
         if stripe is None:
@@ -336,11 +341,10 @@ def ring_metrics(truth: Truth, prof: Profiles, usable: np.ndarray) -> list[Metri
         pixel_err.append(profile.extraction_errors(found, stripe["pixels"], stripe["visible"]))
         lit = stripe["points"][np.isfinite(stripe["points"]).all(1)]
         points = prof.ring(k, "points_cam")
-        if len(lit) < 10 or len(points) < 10:
-            continue
-        true_size, size = profile.ring_size(lit), profile.ring_size(points)
-        diameter_err.append(size["diameter"] - true_size["diameter"])
-        ovality_err.append(size["ovality"] - true_size["ovality"])
+        if len(lit) >= 10 and len(points) >= 10:
+            true_size, size = profile.ring_size(lit), profile.ring_size(points)
+            for key in same_fit:
+                same_fit[key].append(size[key] - true_size[key])
     out = []
     if pixel_err:
         err = np.concatenate(pixel_err)
@@ -350,17 +354,41 @@ def ring_metrics(truth: Truth, prof: Profiles, usable: np.ndarray) -> list[Metri
             Metric("profile.extraction_error_median", float(np.median(err)), params),
             Metric("profile.extraction_error_p95", float(np.percentile(err, 95)), dict(params)),
         ]
-    for name, errs in (("diameter", diameter_err), ("ovality", ovality_err)):
-        if errs:
+    reported = reported_size_errors(truth, prof, usable, align)
+    for key, errs in same_fit.items():
+        if key in reported:
+            errs, how = reported[key], "as reported, against the pipe's at the ring"
+        else:
+            how = "one fit of the points against the same fit of the truth's lit curve"
+        if len(errs):
             e = np.abs(errs)
             params = {
                 "rings": len(e),
                 "p95": float(np.percentile(e, 95)),
                 "mean_signed": float(np.mean(errs)),
-                "fit": "least-squares circle (diameter), conic (ovality) in the ring's plane, "
-                "the same on the truth's lit curve",
+                "measured": how,
             }
-            out.append(Metric(f"profile.{name}_error", float(np.median(e)), params))
+            if same_fit[key]:
+                params["same_fit_median"] = float(np.median(np.abs(same_fit[key])))
+            out.append(Metric(f"profile.{key}_error", float(np.median(e)), params))
+    return out
+
+
+def reported_size_errors(truth: Truth, prof: Profiles, usable: np.ndarray, align) -> dict:
+    """The method's own ring diameters and ovalities minus the true section's (mean
+    diameter at the ring's s; the scene's ovality), where profiles.npz has them."""
+    a = prof.arrays
+    if align is None or "diameter" not in a or "centre_world" not in a:
+        return {}
+    centres = a["centre_world"][usable]
+    ok = np.isfinite(centres).all(1) & np.isfinite(a["diameter"][usable])
+    if not ok.any():
+        return {}
+    s = truth.project_to_centreline(align.apply(centres[ok]))
+    true_d = np.interp(s, truth.centreline["s"], truth.sizes())
+    out = {"diameter": a["diameter"][usable][ok] - true_d}
+    if "ovality" in a:
+        out["ovality"] = a["ovality"][usable][ok] - truth.ovality
     return out
 
 
@@ -384,12 +412,10 @@ def calibration_metrics(found, true) -> list[Metric]:
     return out
 
 
-def deviation_metrics(truth: Truth, prof: Profiles, traj: Trajectory) -> list[Metric]:
+def deviation_metrics(truth: Truth, prof: Profiles, align: Similarity) -> list[Metric]:
     """GOM-style statistics of the placed rings' signed distances from the true wall,
-    after the rigid motion of the poses and a best fit (ICP at τ) as GOM Inspect does."""
-    if not len(traj.frames):
-        return []
-    align = rigid_from_poses(traj.poses, truth.poses[traj.frames])
+    after the rigid motion of the poses (`align`) and a best fit (ICP at τ) as GOM
+    Inspect does."""
     usable = prof.arrays["usable"].astype(bool)
     points = np.concatenate([prof.ring(k, "points_world") for k in np.flatnonzero(usable)])
     points = align.apply(points[np.isfinite(points).all(1)])

@@ -34,6 +34,7 @@ class Truth:
     defects: list[dict]
     tolerance_m: float | None = None  # the scene spec's `tolerance`
     laser: Any | None = None  # formats.laser.Laser the renderer used, where the probe has one
+    ovality: float = 0.0  # the scene's (Dmax - Dmin) / D of round sections
     _tree: object = field(default=None, repr=False, compare=False)
 
     @property
@@ -138,6 +139,7 @@ def load_truth(dataset: Path) -> Truth:
         defects.get("defects", []),
         _length(spec.get("tolerance"), meta),
         laser,
+        float((spec.get("pipe") or {}).get("ovality", 0.0)),
     )
 
 
