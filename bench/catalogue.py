@@ -351,6 +351,21 @@ METRICS: tuple[MetricInfo, ...] = (
         "the same fit of the truth's lit curve).",
     ),
     _m(
+        "profile.defects_found",
+        "1",
+        "higher",
+        "Share of the machined holes and slots of the lit wall found: a ring's stripe missing "
+        "over the defect's extent.",
+        window="the defect's extent widened by 0.5 mm, after the profile alignment",
+    ),
+    _m(
+        "profile.defect_size_error_max",
+        "m",
+        "lower",
+        "Largest error of a found hole's or slot's size around the wall (the widest run of "
+        "missing stripe over it against its true extent).",
+    ),
+    _m(
         "profile.calibration_baseline_error",
         "m",
         "lower",

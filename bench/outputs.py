@@ -74,6 +74,7 @@ class Profiles:
     arrays: dict[str, np.ndarray]  # PROFILE_KEYS; points of frame k at offsets[k]:offsets[k+1]
     laser: Any | None  # formats.laser.Laser: the calibrated (or nominal) geometry used
     source: str
+    defects: dict | None = None  # profile_defects.json: departures along each ring
 
     @property
     def frames(self) -> np.ndarray:
@@ -239,7 +240,11 @@ def read_profiles(path: Path, laser_json: Path | None = None) -> Profiles:
         laser = read_laser(laser_json) if laser_json.is_file() else None
     except InputError as exc:
         raise ScoreError(str(exc)) from None
-    return Profiles(arrays, laser, path.name)
+    defects_json = path.parent / RUN.profile_defects
+    defects = (
+        read_json_object(defects_json, "a profiler's defects") if defects_json.is_file() else None
+    )
+    return Profiles(arrays, laser, path.name, defects)
 
 
 def frame_times(dataset: Path, truth: Truth) -> np.ndarray:

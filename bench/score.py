@@ -50,6 +50,9 @@ log = logging.getLogger(__name__)
 LOCAL_NORMALISATION_M = 1e-3
 DISPLACEMENT_MEDIAN_PATCHES = 3
 PATCH_PX, STRIDE_PX = 48, 32
+# A found run belongs to a hole or slot when its centre lies within the defect's extent
+# widened by this (a few scan lines and half a 0.5 mm robot step).
+PROFILE_DEFECT_MARGIN_M = 0.5e-3
 
 
 @dataclass
@@ -324,7 +327,41 @@ def profile_metrics(truth: Truth, prof: Profiles, traj: Trajectory | None) -> li
         metrics += calibration_metrics(prof.laser, truth.laser)
     if align is not None:
         metrics += deviation_metrics(truth, prof, align)
+        if prof.defects is not None:
+            metrics += through_defect_metrics(truth, prof.defects, align)
     return metrics
+
+
+def through_defect_metrics(truth: Truth, defects: dict, align: Similarity) -> list[Metric]:
+    """profile.defects_found and profile.defect_size_error_max: each machined hole and slot
+    of the wall the rings lit, found where a ring's stripe went missing over it."""
+    s0, s1 = traversed_range(truth, by_laser=True)
+    expected = []
+    for d in truth.defects:
+        if d["type"] in ("hole", "slot") and s0 <= d["s"] <= s1:
+            along, around = profile.footprint(d["type"], d)
+            u = d["perimeter_position_m"]
+            expected.append(
+                {"type": d["type"], "s": d["s"], "u": u, "along": along, "around": around}
+            )
+    if not expected:
+        return []
+    runs = [r for f in defects.get("frames", []) for r in f["defects"] if r["kind"] == "missing"]
+    centres = align.apply(np.array([r["centre"] for r in runs]).reshape(-1, 3))
+    found_s = truth.project_to_centreline(centres) if len(runs) else np.zeros(0)
+    perimeter = float(np.median(truth.perimeters()))
+    found_u = truth.theta_of(centres) / (2 * math.pi) * perimeter if len(runs) else np.zeros(0)
+    extent = np.array([r["extent_m"] for r in runs])
+    rows = profile.match_defects(
+        expected, found_s, found_u, extent, perimeter, PROFILE_DEFECT_MARGIN_M
+    )
+    found = [r for r in rows if r["found"]]
+    params = {"defects": rows, "margin_m": PROFILE_DEFECT_MARGIN_M, "missing_runs": len(runs)}
+    out = [Metric("profile.defects_found", len(found) / len(rows), params)]
+    if found:
+        worst = max(r["size_error"] for r in found)
+        out.append(Metric("profile.defect_size_error_max", worst, {"found": len(found)}))
+    return out
 
 
 def ring_metrics(truth: Truth, prof: Profiles, usable: np.ndarray, align) -> list[Metric]:

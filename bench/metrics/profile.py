@@ -101,3 +101,41 @@ def axis_angle(a: np.ndarray, b: np.ndarray) -> float:
     """Angle between two directions (rad)."""
     c = float(np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b)))
     return math.acos(max(-1.0, min(1.0, c)))
+
+
+def footprint(kind: str, size: dict) -> tuple[float, float]:
+    """Extent (m) of a machined hole or slot along s and around the wall (a slot's
+    orientation: 0 = along s, π/2 = around the pipe)."""
+    if kind == "hole":
+        return size["diameter"], size["diameter"]
+    length, width, a = size["length"], size["width"], size.get("orientation", 0.0)
+    along = abs(length * math.cos(a)) + abs(width * math.sin(a))
+    around = abs(length * math.sin(a)) + abs(width * math.cos(a))
+    return along, around
+
+
+def match_defects(
+    expected: list[dict],
+    found_s: np.ndarray,
+    found_u: np.ndarray,
+    found_extent: np.ndarray,
+    perimeter: float,
+    margin: float,
+) -> list[dict]:
+    """Each expected defect ({"s", "u", "along", "around"}: centre along s and around the
+    wall, extents, m) with the found runs whose centre lies in its footprint widened by
+    `margin`: found or not, and its size around the wall as measured (the longest run:
+    the ring that crossed it widest) against the true extent around."""
+    out = []
+    for d in expected:
+        du = np.abs((found_u - d["u"] + perimeter / 2) % perimeter - perimeter / 2)
+        hit = (np.abs(found_s - d["s"]) <= d["along"] / 2 + margin) & (
+            du <= d["around"] / 2 + margin
+        )
+        row = {**d, "found": bool(hit.any()), "runs": int(hit.sum())}
+        if hit.any():
+            row["measured_around"] = float(found_extent[hit].max())
+            row["size_error"] = abs(row["measured_around"] - d["around"])
+            row["measured_along"] = float(np.ptp(found_s[hit]))
+        out.append(row)
+    return out
