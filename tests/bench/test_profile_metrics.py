@@ -180,3 +180,29 @@ def test_profile_scores_of_perfect_and_of_biased_rings(tmp_path):
     assert biased["profile.deviation_min"].value > 0  # every point outside the wall
     assert biased["profile.calibration_baseline_error"].value == pytest.approx(1e-4)
     assert biased["profile.calibration_tilt_error"].value == pytest.approx(np.radians(0.2))
+
+
+def test_footprints_and_matching_of_holes_and_slots():
+    from bench.metrics.profile import footprint, match_defects
+
+    assert footprint("hole", {"diameter": 0.003}) == (0.003, 0.003)
+    along, around = footprint("slot", {"length": 0.02, "width": 0.002, "orientation": np.pi / 2})
+    assert along == pytest.approx(0.002) and around == pytest.approx(0.02)
+    perimeter = 0.25
+    expected = [
+        {"s": 0.10, "u": 0.001, "along": 0.003, "around": 0.003},  # across θ = 0
+        {"s": 0.20, "u": 0.1, "along": 0.02, "around": 0.002},
+        {"s": 0.30, "u": 0.1, "along": 0.005, "around": 0.005},  # never crossed
+    ]
+    # Rings 0.5 mm apart crossing the first hole (chords of a 3 mm circle, across the
+    # wrap of θ) and the slot; one stray run elsewhere.
+    rings = np.arange(-1.25, 1.3, 0.5) * 1e-3
+    chords = 2 * np.sqrt(1.5e-3**2 - rings**2)
+    s = np.concatenate([0.10 + rings, [0.195, 0.205], [0.5]])
+    u = np.concatenate([np.full(len(rings), perimeter - 0.0001), [0.1, 0.1], [0.0]])
+    extent = np.concatenate([chords, [0.0019, 0.0021], [0.004]])
+    rows = match_defects(expected, s, u, extent, perimeter, margin=0.0005)
+    assert [r["found"] for r in rows] == [True, True, False]
+    assert rows[0]["runs"] == len(rings)
+    assert rows[0]["size_error"] == pytest.approx(0.003 - chords.max())
+    assert rows[1]["measured_around"] == pytest.approx(0.0021)

@@ -48,7 +48,7 @@ def test_matrix_expands_to_every_scene_method_and_seed(tmp_path):
     assert all(j.render == {"spp": 2} for j in jobs)
 
 
-@pytest.mark.parametrize("name", ["quick", "nightly", "nightly-360"])
+@pytest.mark.parametrize("name", ["quick", "nightly", "nightly-360", "nightly-laser"])
 def test_shipped_matrices_load(name):
     from pathlib import Path
 
