@@ -98,6 +98,19 @@ METHODS: dict[str, Method] = {
             Step("laser_surface", "stacked-rings"),
         ),
     ),
+    "laser-profile-sfm": Method(
+        "beyond 002: the laser rings placed by fisheye SfM, its metric scale from the rings' "
+        "triangulated diameter instead of a known one",
+        (
+            Step("laser_calibrate", "reference-pipe"),
+            Step("laser_rings", "radial-scan"),
+            Step("laser_profiles", "plane-fit"),
+            Step("frames", "videoscope"),
+            Step("sfm", "sequential-incremental", REGISTERED),
+            Step("scale", "laser-size"),
+            Step("laser_surface", "stacked-rings"),
+        ),
+    ),
     "pycolmap-panorama": Method(
         "the peer: pycolmap.panorama (COLMAP's panorama SfM example) on the same frames",
         (

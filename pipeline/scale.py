@@ -1,7 +1,10 @@
 """Stage: metric scale from the known pipe size (001: known diameter / fitted diameter).
 
 SfM has no scale. Sections about one diameter long are fitted along the camera path
-with a free size; the scale is the known size over their median fitted size (001). A
+with a free size; the scale is the known size over their median fitted size (001). The
+known size is inspection.json's nominal one, or with `size_from = "laser"` the median
+diameter of the laser rings the probe measured (profiles_cam.npz, metres by
+triangulation): a scale with no diameter given. A
 monocular reconstruction moving forward down a pipe also drifts in scale (the copper
 preset's drifted by ±8 % over 754 mm), so with `local` the scale follows the pipe: each
 section's known/fitted ratio, smoothed over neighbouring sections, rescales the model
@@ -12,6 +15,7 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import pycolmap
@@ -29,7 +33,11 @@ from .stage import Observed, Produced, StageConf
 log = logging.getLogger(__name__)
 
 NAME = "scale"
-INPUTS = {"model": Produced(f"{RUN.sfm}/model"), "inspection": Observed(DATASET.inspection)}
+INPUTS = {
+    "model": Produced(f"{RUN.sfm}/model"),
+    "inspection": Observed(DATASET.inspection),
+    "laser_rings": Produced("profiles_cam.npz", optional=True),
+}
 OUTPUTS = (RUN.sparse, "scale.json")
 
 
@@ -40,6 +48,7 @@ class Conf(StageConf):
     entry's, so only sections within this many sizes of the path's start count."""
 
     slice_sizes: float = Field(1.0, gt=0)
+    size_from: Literal["inspection", "laser"] = "inspection"
     min_points: int = Field(30, ge=3)
     local: bool = False
     smooth_sections: int = Field(5, ge=1)
@@ -48,6 +57,7 @@ class Conf(StageConf):
 
 confs = {"known-size": Conf()}
 confs["known-size-local"] = confs["known-size"].model_copy(update={"local": True})
+confs["laser-size"] = confs["known-size"].model_copy(update={"size_from": "laser"})
 
 
 def measure_scale(
@@ -140,14 +150,28 @@ def rescale_along_path(rec: pycolmap.Reconstruction, path: Path3, s_k: np.ndarra
         frame.rig_from_world = pycolmap.Rigid3d(rig_from_world.rotation, -rot @ new_centre)
 
 
+def laser_ring_diameter(path: Path | None) -> tuple[float, str]:
+    """The median diameter (m) of the usable laser rings, and where it came from."""
+    if path is None:
+        raise InputError("scale: size_from = 'laser' needs the laser rings (profiles_cam.npz)")
+    with np.load(path) as data:
+        usable, diameter = data["usable"].astype(bool), data["diameter_plane"]
+    ok = usable & np.isfinite(diameter)
+    if not ok.any():
+        raise InputError(f"{path}: no usable laser ring to take the pipe's size from")
+    return float(np.median(diameter[ok])), f"laser rings ({int(ok.sum())}, median)"
+
+
 def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     out_dir = Path(out_dir)
     sparse = out_dir / RUN.sparse
     inspection = read_inspection(inputs["inspection"])
     rec = read_model(inputs["model"])
-    info = measure_scale(
-        rec, inspection.section, inspection.size, conf, entry_only=inspection.changes_size
-    )
+    size, source = inspection.size, "inspection.json (nominal)"
+    if conf.size_from == "laser":
+        size, source = laser_ring_diameter(inputs.get("laser_rings"))
+    info = measure_scale(rec, inspection.section, size, conf, entry_only=inspection.changes_size)
+    info["known_size_from"] = source
     if conf.local and info["sections"] >= 3:
         s_k, k = local_scales(info, conf.smooth_sections)
         path = Path3(
