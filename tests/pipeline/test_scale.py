@@ -71,3 +71,25 @@ def test_local_scale_undoes_a_drift():
     near = np.abs(pts[:, 0] - est[30, 0]) < 0.01
     radius = np.hypot(pts[near, 1] - est[30, 1], pts[near, 2] - est[30, 2] - 0.002)
     assert np.median(radius) == pytest.approx(0.0075, rel=0.05)
+
+
+def test_the_laser_size_is_the_median_of_the_usable_rings(tmp_path):
+    import numpy as np
+    import pytest
+
+    from formats.errors import InputError
+    from pipeline.scale import laser_ring_diameter
+
+    path = tmp_path / "profiles_cam.npz"
+    np.savez(
+        path,
+        usable=np.array([True, True, False, True]),
+        diameter_plane=np.array([0.0801, 0.0799, 0.05, np.nan]),
+    )
+    size, source = laser_ring_diameter(path)
+    assert size == pytest.approx(0.08) and "2" in source
+    np.savez(path, usable=np.zeros(2, bool), diameter_plane=np.zeros(2))
+    with pytest.raises(InputError, match="no usable laser ring"):
+        laser_ring_diameter(path)
+    with pytest.raises(InputError, match="needs the laser rings"):
+        laser_ring_diameter(None)
