@@ -57,6 +57,10 @@ WHAT = {
     "defects.json": "defects, deposits, water, leaves",
     "exposure.json": "auto-exposure factor of every frame",
     "depth": "per-frame distance along each pixel ray",
+    "laser.json": "laser ring geometry (observed: nominal; truth: as rendered)",
+    "steps.json": "the stepping robot's position of every frame",
+    "calibration": "clips filmed before the inspection (laser: a reference pipe)",
+    "stripes": "per frame, the lit laser curve on the wall and in the image",
 }
 
 
