@@ -11,7 +11,8 @@ optical axis and a mounting misalignment:
 A lit ray leaves the apex at α/2 from the axis. `observed/laser.json` holds the nominal
 values (a datasheet: no misalignment); `truth/laser.json` the ones the renderer used.
 `truth/stripes/NNNNNN.npz` holds, per frame, the lit curve sampled at azimuths `phi`
-around the laser axis: `points` (K, 3) on the wall in world metres, `pixels` (K, 2) their
+around the laser axis (φ = 0 toward the camera's +x, image right; φ = 90° toward +y,
+image down): `points` (K, 3) on the wall in world metres, `pixels` (K, 2) their
 projection (COLMAP pixel convention: (0, 0) is the top-left corner of the image), and
 `visible` (K,) whether the camera sees the point (in the image and not occluded).
 """
