@@ -61,29 +61,42 @@ def mesh_surface(vertices: np.ndarray, triangles: np.ndarray, tau: float) -> Sur
 
 def icp_refine(points: np.ndarray, target: np.ndarray, tau: float) -> tuple[np.ndarray, dict]:
     """Rigid point-to-plane ICP of points onto target points (both already roughly
-    aligned), correspondences within τ; the 4×4 transform and its fitness."""
+    aligned), correspondences within τ; the 4×4 transform and its fitness.
+
+    A fit that ends with fewer correspondences within τ than it started with is refused
+    (identity kept, `icp_refused` says so): on a near-cylinder, sliding along the axis and
+    turning about it are unobserved, and point-to-plane steps can drift along them until
+    the points leave the target."""
     import open3d as o3d
 
+    reg = o3d.pipelines.registration
     src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     dst = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(target))
     dst.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=4 * tau, max_nn=30))
-    result = o3d.pipelines.registration.registration_icp(
+    start = reg.evaluate_registration(src, dst, tau, np.eye(4))
+    result = reg.registration_icp(
         src,
         dst,
         tau,
         np.eye(4),
-        o3d.pipelines.registration.TransformationEstimationPointToPlane(),
-        o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=50),
+        reg.TransformationEstimationPointToPlane(),
+        reg.ICPConvergenceCriteria(max_iteration=50),
     )
-    move = np.asarray(result.transformation)
+    refused = result.fitness < start.fitness
+    move = np.eye(4) if refused else np.asarray(result.transformation)
     info = {
-        "icp_fitness": float(result.fitness),
-        "icp_rmse_m": float(result.inlier_rmse),
+        "icp_fitness": float(start.fitness if refused else result.fitness),
+        "icp_rmse_m": float(start.inlier_rmse if refused else result.inlier_rmse),
+        "icp_start_fitness": float(start.fitness),
         "icp_rotation_deg": float(
             np.degrees(np.arccos(np.clip((np.trace(move[:3, :3]) - 1) / 2, -1, 1)))
         ),
         "icp_translation_m": float(np.linalg.norm(move[:3, 3])),
     }
+    if refused:
+        info["icp_refused"] = (
+            f"fitness {result.fitness:.3f} after ICP < {start.fitness:.3f} before: kept as aligned"
+        )
     return move, info
 
 

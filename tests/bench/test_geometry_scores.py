@@ -119,3 +119,28 @@ def test_the_heatmap_shows_the_missing_quarter(truth, setup, samples):
     left = image[:, :half].astype(float).mean(2)
     q = left.shape[1] // 4
     assert left[:, :q].mean() > left[:, q:].mean() + 50  # bright where the wall is missing
+
+
+def test_icp_never_ends_with_fewer_correspondences_than_it_started_with():
+    """A short band of noisy rings on a cylinder: sliding along the axis and turning about
+    it are unobserved, so the fit may drift; whatever it does, the transform it returns
+    keeps at least the correspondences within τ of the alignment it was given."""
+    import open3d as o3d
+
+    from bench.geometry import icp_refine
+
+    rng = np.random.default_rng(3)
+    r, tau = 0.01, 0.0002
+    phi = rng.uniform(0, 2 * math.pi, 20000)
+    x = rng.choice(np.arange(10) * 0.0005, 20000)
+    radius = r + rng.normal(0, 0.0003, 20000)
+    points = np.c_[x, radius * np.cos(phi), radius * np.sin(phi)]
+    gx, gp = np.meshgrid(np.arange(-0.0005, 0.0051, tau / 2), np.linspace(0, 2 * math.pi, 600))
+    target = np.c_[gx.ravel(), r * np.cos(gp.ravel()), r * np.sin(gp.ravel())]
+    move, info = icp_refine(points, target, tau)
+    src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    dst = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(target))
+    after = o3d.pipelines.registration.evaluate_registration(src, dst, tau, move)
+    assert after.fitness >= info["icp_start_fitness"] - 1e-9
+    assert info["icp_fitness"] == pytest.approx(after.fitness, abs=1e-9)
+    assert ("icp_refused" in info) == np.allclose(move, np.eye(4))
