@@ -42,10 +42,15 @@ OUTPUTS = ("profiles_cam.npz", "profiles_cam.json")
 class Conf(StageConf):
     """min_lit: least share of the scanned lines with a stripe for a usable frame;
     max_range_m: points farther than this from the camera are dropped (a ray nearly in
-    the laser plane)."""
+    the laser plane); max_departure: points farther from the ring's robust ellipse than
+    this share of its radius are stray light, not wall — a ghost of the stripe on a
+    glossy wall, or light seen through a hole where the stripe itself is missing — and
+    are dropped before the fits are made again (10 %: 4 mm in an 80 mm pipe, deeper than
+    the dents and wall thicknesses a profiler measures; 0 keeps every point)."""
 
     min_lit: float = Field(0.3, ge=0, le=1)
     max_range_m: float = Field(2.0, gt=0)
+    max_departure: float = Field(0.1, ge=0)
 
 
 confs = {"plane-fit": Conf()}
@@ -56,6 +61,19 @@ def frame_profile(camera, laser, pixels, conf: Conf):
     pts = triangulate(camera, laser, pixels)
     ok = np.isfinite(pts).all(1) & (np.linalg.norm(np.nan_to_num(pts), axis=1) < conf.max_range_m)
     return pts, ok
+
+
+def ring_fits(q: np.ndarray, max_departure: float):
+    """Circle and ellipse of a ring's points q (N, 2) in the laser plane, fitted again
+    without the points departing from the first ellipse by more than `max_departure` ×
+    its radius (0: all kept); returns them and the mask of the points kept."""
+    circle, ell = fit_circle(q), fit_ellipse(q)
+    keep = np.ones(len(q), bool)
+    if max_departure > 0:
+        keep = np.abs(ell.residuals) <= max_departure * circle.radius
+        if not keep.all():
+            circle, ell = fit_circle(q[keep]), fit_ellipse(q[keep])
+    return circle, ell, keep
 
 
 def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
@@ -70,7 +88,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     keys = ("pixels", "phi", "angle_index", "points_cam")
     per_point: dict[str, list] = {k: [] for k in keys}
     offsets, usable, reason = [0], [], []
-    centre, diameter, ovality, rms = [], [], [], []
+    centre, diameter, ovality, rms, stray = [], [], [], [], []
     for k in range(len(frames)):
         pix = rings["pixels"][k].astype(float)
         lit = np.isfinite(pix).all(1)
@@ -84,14 +102,17 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
         if not why:
             q = np.column_stack([(pts - laser.apex) @ e1, (pts - laser.apex) @ e2])
             try:
-                circle, ell = fit_circle(q), fit_ellipse(q)
+                circle, ell, keep = ring_fits(q, conf.max_departure)
             except (ValueError, np.linalg.LinAlgError) as exc:
                 why = f"fit failed ({exc})"
             else:
+                stray.append(int((~keep).sum()))
+                idx, pts = idx[keep], pts[keep]
                 c3 = laser.apex + circle.centre[0] * e1 + circle.centre[1] * e2
                 dia, ov, r = circle.diameter, ell.ovality, circle.rms
         if why:
             idx, pts = idx[:0], pts[:0]
+            stray.append(0)
         per_point["pixels"].append(pix[idx])
         per_point["phi"].append(phi[idx])
         per_point["angle_index"].append(idx)
@@ -119,6 +140,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
             diameter_plane=np.array(diameter),
             ovality_plane=np.array(ovality),
             rms_plane=np.array(rms),
+            stray=np.array(stray, np.int64),
             scanned=scanned,
             n_angles=np.int64(len(phi)),
         )
@@ -130,6 +152,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
             "usable": n_ok,
             "diameter_plane_median_m": float(np.nanmedian(diameter)) if n_ok else None,
             "reasons": sorted({r for r in reason if r}),
+            "stray_points": int(np.sum(stray)),
         },
     )
     log.info("laser_profiles: %d of %d frames usable", n_ok, len(frames))

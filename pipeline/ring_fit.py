@@ -161,7 +161,9 @@ def defects_along_ring(
     index (N,): each point's scan angle (0…n_angles−1); points (N, 3): where it lies;
     residuals (N,): its signed departure from the fit (positive outward). A run's extent
     along the ring is the chord between the normal points bounding it, times n/(n+1)
-    for n samples (its edges lie halfway between samples); runs next to an unscanned
+    for n samples (its edges lie halfway between samples) — for a run where the stripe
+    is missing, the same over its missing samples only (the hole, without the lit rim or
+    stray light beside it; the whole run's is `run_extent_m`); runs next to an unscanned
     angle, or filling the whole ring, have no bounds and are not reported."""
     state = np.full(n_angles, 2, np.int8)  # 2 missing, 1 departs, 0 normal, -1 unscanned
     state[~np.asarray(scanned, bool)] = -1
@@ -192,6 +194,15 @@ def defects_along_ring(
         else:
             kind = "outward" if res[np.nanargmax(np.abs(res))] > 0 else "inward"
         present = run[state[run] == 1]
+        extent = float(np.linalg.norm(p1 - p0) * n / (n + 1))
+        if kind == "missing":  # the hole itself: the span where the stripe is gone
+            gone = np.flatnonzero(state[run] == 2)
+            m = gone[-1] - gone[0] + 1
+            q0 = points[slot[order[a + gone[0] - 1]]]
+            q1 = points[slot[order[(a + gone[-1] + 1) % n_angles]]]
+            extent_run, extent = extent, float(np.linalg.norm(q1 - q0) * m / (m + 1))
+        else:
+            extent_run = extent
         out.append(
             {
                 "kind": kind,
@@ -199,7 +210,8 @@ def defects_along_ring(
                 "last_angle": int(run[-1]),
                 "samples": int(n),
                 "missing_samples": missing,
-                "extent_m": float(np.linalg.norm(p1 - p0) * n / (n + 1)),
+                "extent_m": extent,
+                "run_extent_m": extent_run,
                 "max_departure_m": _largest(res_at[present]),
                 "centre": (0.5 * (p0 + p1)).tolist(),
             }

@@ -317,6 +317,41 @@ def test_defects_found_and_sized():
     ] == ["inward"]
 
 
+def test_a_holes_size_leaves_out_its_lit_rim():
+    """A 3 mm hole with two samples of stray light departing inward on either side of
+    it: the run is wider, the hole's own extent is that of the missing stripe."""
+    rng = np.random.default_rng(2)
+    psi, q = oval_ring(rng, noise=1e-5)
+    hole = (psi > 3.0) & (psi < 3.075)
+    rim = np.flatnonzero(hole)[[0, 1, -2, -1]]
+    hole[rim] = False
+    centre = np.array([0.001, -0.002])
+    q[rim] -= 0.002 * (q[rim] - centre) / np.linalg.norm(q[rim] - centre, axis=1)[:, None]
+    idx = np.flatnonzero(~hole)
+    ell = fit_ellipse(q[idx])
+    pts = np.column_stack([q, np.zeros(len(q))])
+    (found,) = defects_along_ring(idx, pts[idx], ell.residuals, 1440, np.ones(1440, bool), 2e-4)
+    assert found["kind"] == "missing"
+    assert abs(found["run_extent_m"] - 0.003) < 3e-4
+    assert abs(found["extent_m"] - 0.003 * (len(psi[hole]) / (len(psi[hole]) + 4))) < 3e-4
+    assert found["extent_m"] < found["run_extent_m"] - 2e-4
+
+
+def test_stray_light_far_off_the_ring_is_dropped_before_the_fits():
+    from pipeline.laser_profiles import ring_fits
+
+    rng = np.random.default_rng(3)
+    psi, q = oval_ring(rng, noise=1e-5)
+    ghost = (psi > 2.0) & (psi < 2.3)  # 12 mm of the ring lit 8 mm too far out
+    centre = np.array([0.001, -0.002])
+    q[ghost] += 0.008 * (q[ghost] - centre) / np.linalg.norm(q[ghost] - centre, axis=1)[:, None]
+    circle, ell, keep = ring_fits(q, 0.1)
+    np.testing.assert_array_equal(keep, ~ghost)
+    assert abs(circle.diameter - 0.08) < 2e-5 and abs(ell.ovality - 0.01) < 1e-4
+    circle_all, _, keep_all = ring_fits(q, 0.0)
+    assert keep_all.all() and abs(circle_all.diameter - 0.08) > abs(circle.diameter - 0.08)
+
+
 def test_bad_laser_json_is_one_line():
     with pytest.raises(InputError, match="'baseline_m' missing"):
         parse_laser({}, "observed/laser.json")
