@@ -360,7 +360,13 @@ def test_a_rule_on_an_alias_gates_the_metric_it_names(tmp_path):
 
 def test_shipped_gates_load_and_pass_a_healthy_tiny_run():
     absolute, relative = gates.load_gates(SHIPPED)
-    assert {r.scene for r in absolute} == {"tiny", "copper-15mm", "brick-well"}
+    assert {r.scene for r in absolute} == {
+        "tiny",
+        "copper-15mm",
+        "brick-well",
+        "tiny-laser",
+        "stainless-80mm",
+    }
     assert {(r.metric, r.max_increase, r.max_decrease) for r in relative} == {
         ("trajectory.ate_rmse_sim3", 0.10, None),
         ("surface.panorama_area", None, 0.02),
@@ -380,6 +386,24 @@ def test_shipped_gates_load_and_pass_a_healthy_tiny_run():
         "trajectory.registered_fraction",
         "surface.panorama_coverage",
     }
+
+
+def test_shipped_laser_gates_pass_a_healthy_tiny_laser_run_and_catch_a_broken_one():
+    absolute, relative = gates.load_gates(SHIPPED)
+    healthy = {  # tiny-laser, laser-profile, as measured (docs/laser-profile.md)
+        "profile.usable_fraction": 1.0,
+        "profile.extraction_error_median": 0.25,
+        "profile.diameter_error": 0.00002,
+        "profile.calibration_tilt_error": 0.0038,
+        "profile.error_mean": 0.00021,
+    }
+    rows = [row(k, v, "tiny-laser", "laser-profile") for k, v in healthy.items()]
+    outcomes = evaluate(rows, absolute, relative)
+    assert len(outcomes) == len(healthy) and all(o.passed for o in outcomes)
+    broken = {**healthy, "profile.usable_fraction": 0.5, "profile.error_mean": 0.002}
+    rows = [row(k, v, "tiny-laser", "laser-profile") for k, v in broken.items()]
+    failed = {o.metric for o in evaluate(rows, absolute, relative) if not o.passed}
+    assert failed == {"profile.usable_fraction", "profile.error_mean"}
 
 
 # --- output ----------------------------------------------------------------------------------
