@@ -65,6 +65,22 @@ def panoramic(views: str, source: str) -> Method:
     )
 
 
+def classic(preset: str, source: str) -> Method:
+    """001's chain with 003's classic OpenCV SfM (`classic_sfm`) in place of pycolmap's."""
+    return Method(
+        source,
+        (
+            Step("frames", "videoscope"),
+            Step("classic_sfm", preset, REGISTERED),
+            Step("scale", "known-size-local"),
+            Step("fit", "one-diameter"),
+            Step("unwrap", "paper"),
+            Step("stitch", "weighted"),
+            Step("mesh", "poisson-trimmed"),
+        ),
+    )
+
+
 METHODS: dict[str, Method] = {
     "videoscope-unwrap": Method(
         "001: SfM-based image unwrapping and stitching (Zhang et al.)",
@@ -77,6 +93,15 @@ METHODS: dict[str, Method] = {
             Step("stitch", "weighted"),
             Step("mesh", "poisson-trimmed"),
         ),
+    ),
+    "classic": classic(
+        "bundle-adjusted",
+        "003: classic OpenCV SfM (SIFT, FLANN ratio 0.65, RANSAC F, E + recoverPose, PnP, "
+        "triangulatePoints, SciPy BA)",
+    ),
+    "classic-no-ba": classic(
+        "no-ba",
+        "003 as it was: the same classic OpenCV SfM without the bundle adjustment",
     ),
     "panoramic": panoramic(
         "paper", "000: 360° video → 9 views as a rigid rig → SfM → dense → mesh (Zhang et al.)"

@@ -169,3 +169,20 @@ def test_the_registered_fraction_check_fails_the_run_with_its_reason(tmp_path):
     )
     with pytest.raises(stage.RunFailed, match="only 1 of 20 frames registered"):
         methods.MinRegistered(0.5)(Path(tmp_path))
+
+
+def test_classic_is_videoscope_unwrap_with_003s_opencv_sfm_in_place_of_pycolmaps():
+    unwrap = [(s.name, s.preset) for s in runner.plan("videoscope-unwrap")]
+    for name, bundle in (("classic", True), ("classic-no-ba", False)):
+        steps = runner.plan(name)
+        swapped = [(s.name, s.preset) for s in steps]
+        assert [n for n, _ in swapped] == ["classic_sfm" if n == "sfm" else n for n, _ in unwrap]
+        assert [p for n, p in swapped if n != "classic_sfm"] == [p for n, p in unwrap if n != "sfm"]
+        sfm = next(s for s in steps if s.name == "classic_sfm")
+        assert sfm.conf.bundle is bundle and sfm.conf.ratio == 0.65
+        assert sfm.checks == methods.REGISTERED
+    assert METHODS["classic"].source.startswith("003: classic OpenCV SfM (SIFT, FLANN ratio 0.65")
+    steps = {s.name: s for s in runner.plan("classic", {"classic_sfm": {"ratio": 0.7}})}
+    assert steps["classic_sfm"].conf.ratio == 0.7
+    with pytest.raises(InputError, match="classic_sfm.ratio: Input should be less than 1"):
+        runner.plan("classic", {"classic_sfm": {"ratio": 1.5}})
