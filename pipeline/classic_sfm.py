@@ -50,8 +50,11 @@ class Conf(StageConf):
     """ratio: Lowe's ratio (003: 0.65); pairs: frames within `overlap` of each other in
     video order, or all pairs (`exhaustive`, for unordered photo sets); contrast_threshold:
     SIFT's (OpenCV's default 0.04 finds few features on plain walls); fisheye_fov_deg:
-    the horizontal field of view kept of a fisheye frame. The rest: see
-    `opencv_sfm.SfmOptions`."""
+    the horizontal field of view kept of a fisheye frame; guided_px: once a pair's RANSAC
+    F is found, its matches are searched again within this distance of the epipolar lines
+    at the same ratio (`opencv_sfm.guided_matches`; None: off, 003's matching as it was) —
+    on Temple's sparse ring it is what gives enough three-view tracks to link every view.
+    The rest: see `opencv_sfm.SfmOptions`."""
 
     max_features: int = Field(8000, ge=64)
     contrast_threshold: float = Field(0.01, gt=0)
@@ -59,6 +62,7 @@ class Conf(StageConf):
     pairs: Literal["sequential", "exhaustive"] = "sequential"
     overlap: int = Field(10, ge=1)
     fundamental_px: float = Field(1.0, gt=0)
+    guided_px: float | None = Field(2.0, gt=0)
     min_pair_inliers: int = Field(20, ge=8)
     init_min_angle_deg: float = Field(3.0, gt=0)
     pnp_px: float = Field(2.0, gt=0)
@@ -220,6 +224,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
             conf.ratio,
             conf.fundamental_px,
             conf.min_pair_inliers,
+            conf.guided_px,
         )
     with timed(timings, "map"):
         result = cv_sfm.incremental_sfm(features, verified, view.K, conf.options())

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import lil_matrix
+from scipy.sparse import csr_matrix
 
 log = logging.getLogger(__name__)
 
@@ -61,6 +61,7 @@ def match_ratio(
     set pick one of the second, only the closest is kept (matches are one to one)."""
     if len(desc1) < 2 or len(desc2) < 2:
         return np.zeros((0, 2), int)
+    cv2.setRNGSeed(0)  # the k-d trees are randomised: the same matches every run
     flann = cv2.FlannBasedMatcher({"algorithm": 1, "trees": trees}, {"checks": checks})
     knn = flann.knnMatch(desc1, desc2, k=2)
     best: dict[int, tuple[float, int]] = {}
@@ -286,6 +287,25 @@ class BAResult:
     evaluations: int
 
 
+def skew(v: np.ndarray) -> np.ndarray:
+    """[v]× of each row of v (N, 3): (N, 3, 3)."""
+    out = np.zeros((len(v), 3, 3))
+    out[:, 0, 1], out[:, 0, 2], out[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    out[:, 1, 0], out[:, 2, 0], out[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return out
+
+
+def left_jacobian(phi: np.ndarray) -> np.ndarray:
+    """SO(3)'s left Jacobian of each axis-angle row (N, 3): d exp(φ)x/dφ = -[exp(φ)x]× J."""
+    theta = np.linalg.norm(phi, axis=1)[:, None, None]
+    S = skew(phi)
+    small = theta < 1e-8
+    th = np.where(small, 1.0, theta)
+    a = np.where(small, 0.5, (1 - np.cos(th)) / th**2)
+    b = np.where(small, 1.0 / 6.0, (th - np.sin(th)) / th**3)
+    return np.eye(3)[None] + a * S + b * (S @ S)
+
+
 def bundle_adjust(
     K: np.ndarray,
     rvecs: np.ndarray,
@@ -293,64 +313,96 @@ def bundle_adjust(
     points: np.ndarray,
     obs: Observations,
     fixed_cams: tuple[int, ...] = (0,),
-    huber_px: float = 1.0,
+    huber_px: float | None = 1.0,
     max_evaluations: int = 50,
 ) -> BAResult:
-    """Poses (axis-angle, translation) and points that minimise the Huber-robust
-    reprojection error, by SciPy's trust-region least squares with the sparse Jacobian
-    pattern (`jac_sparsity`: a residual pair depends on one pose and one point). The
-    cameras in `fixed_cams` hold the gauge (one fixed pose; the scale stays free and
-    the damping keeps it)."""
+    """Poses and points that minimise the Huber-robust reprojection error, by SciPy's
+    trust-region least squares with an analytic sparse Jacobian (a residual pair depends
+    on one pose and one point). A rotation is its starting one times a small update,
+    R = exp(δ) R₀ (δ axis-angle, from 0), which stays well posed at any rotation (an
+    axis-angle vector of R itself is singular at 180°, where many cameras of a ring or a
+    flipped photo are). The cameras in `fixed_cams` hold the gauge (one fixed pose; the
+    scale stays free and the trust region keeps it). In and out, rotations are
+    axis-angle vectors (`cv2.Rodrigues`)."""
     n_cam, n_pt = len(rvecs), len(points)
-    free = np.array([c not in set(fixed_cams) for c in range(n_cam)])
+    fixed = set(fixed_cams)
+    free = np.array([c not in fixed for c in range(n_cam)])
     slot = np.cumsum(free) - 1  # a free camera's index among the free ones
     n_free = int(free.sum())
-    cams0 = np.c_[rvecs, tvecs].astype(np.float64)
+    R0 = np.array([cv2.Rodrigues(np.asarray(r, float).reshape(3, 1))[0] for r in rvecs])
+    t0 = np.asarray(tvecs, float).reshape(-1, 3)
+    f = K[[0, 1], [0, 1]]
+    m = len(obs.cam)
+    # the sparsity pattern, fixed: per residual row 6 pose columns (free cameras), 3 point
+    rows = np.repeat(np.arange(2 * m), 9).reshape(2 * m, 9)
+    cam_cols = 6 * slot[obs.cam][:, None] + np.arange(6)[None]
+    pt_cols = 6 * n_free + 3 * obs.point[:, None] + np.arange(3)[None]
+    cols = np.repeat(np.c_[cam_cols, pt_cols], 2, axis=0)
+    mask = np.ones((2 * m, 9), bool)
+    mask[~np.repeat(free[obs.cam], 2), :6] = False
+    rows, cols = rows[mask], cols[mask]
+    shape = (2 * m, 6 * n_free + 3 * n_pt)
 
     def unpack(p: np.ndarray):
-        cams = cams0.copy()
-        cams[free] = p[: 6 * n_free].reshape(-1, 6)
-        return cams, p[6 * n_free :].reshape(-1, 3)
+        delta = np.zeros((n_cam, 3))
+        t = t0.copy()
+        d = p[: 6 * n_free].reshape(-1, 6)
+        delta[free], t[free] = d[:, :3], d[:, 3:]
+        dR = np.array([cv2.Rodrigues(v.reshape(3, 1))[0] for v in delta])
+        return delta, dR @ R0, t, p[6 * n_free :].reshape(-1, 3)
+
+    def camera_points(p: np.ndarray):
+        delta, R, t, pts = unpack(p)
+        RX = np.einsum("nij,nj->ni", R[obs.cam], pts[obs.point])
+        Xc = RX + t[obs.cam]
+        z = np.where(np.abs(Xc[:, 2]) < 1e-9, 1e-9, Xc[:, 2])
+        return delta, R, RX, Xc, z
 
     def residuals(p: np.ndarray) -> np.ndarray:
-        cams, pts = unpack(p)
-        Xc = rotate(cams[obs.cam, :3], pts[obs.point]) + cams[obs.cam, 3:]
-        z = np.where(np.abs(Xc[:, 2]) < 1e-9, 1e-9, Xc[:, 2])
-        uv = Xc[:, :2] / z[:, None] * K[[0, 1], [0, 1]] + K[:2, 2]
+        _, _, _, Xc, z = camera_points(p)
+        uv = Xc[:, :2] / z[:, None] * f + K[:2, 2]
         return (uv - obs.xy).ravel()
 
-    m = len(obs.cam)
-    A = lil_matrix((2 * m, 6 * n_free + 3 * n_pt), dtype=np.int8)
-    rows = np.arange(m)
-    on_free = free[obs.cam]
-    for r in (0, 1):
-        for k in range(6):
-            A[2 * rows[on_free] + r, 6 * slot[obs.cam[on_free]] + k] = 1
-        for k in range(3):
-            A[2 * rows + r, 6 * n_free + 3 * obs.point + k] = 1
-    p0 = np.r_[cams0[free].ravel(), points.ravel()]
+    def jac_fn(p: np.ndarray) -> csr_matrix:
+        delta, R, RX, Xc, z = camera_points(p)
+        P = np.zeros((m, 2, 3))  # d(u, v)/d(camera point)
+        P[:, 0, 0] = f[0] / z
+        P[:, 0, 2] = -f[0] * Xc[:, 0] / z**2
+        P[:, 1, 1] = f[1] / z
+        P[:, 1, 2] = -f[1] * Xc[:, 1] / z**2
+        J_rot = -skew(RX) @ left_jacobian(delta)[obs.cam]
+        vals = np.concatenate([P @ J_rot, P, P @ R[obs.cam]], axis=2)  # (m, 2, 9)
+        return csr_matrix((vals.reshape(2 * m, 9)[mask], (rows, cols)), shape=shape)
+
+    p0 = np.r_[np.c_[np.zeros((n_free, 3)), t0[free]].ravel(), np.asarray(points, float).ravel()]
     r0 = residuals(p0)
+    # Plain least squares first: from a start whose errors all exceed the Huber scale,
+    # the robust loss alone crawls (50 evaluations left 7 px of a 14 px start where the
+    # plain loss took 5 to reach the noise); then the Huber loss from there.
+    options = dict(jac=jac_fn, method="trf", tr_solver="lsmr", x_scale="jac", xtol=1e-10)
     sol = least_squares(
-        residuals,
-        p0,
-        jac_sparsity=A.tocsr(),
-        loss="huber",
-        f_scale=huber_px,
-        x_scale="jac",
-        method="trf",
-        tr_solver="lsmr",
-        max_nfev=max_evaluations,
-        xtol=1e-10,
-        ftol=1e-8,
+        residuals, p0, loss="linear", max_nfev=max_evaluations, ftol=1e-8, **options
     )
-    cams, pts = unpack(sol.x)
+    evaluations = int(sol.nfev)
+    if huber_px is not None:
+        sol = least_squares(
+            residuals,
+            sol.x,
+            loss="huber",
+            f_scale=huber_px,
+            max_nfev=max(1, max_evaluations // 2),
+            ftol=1e-6,
+            **options,
+        )
+        evaluations += int(sol.nfev)
+    _, R, t, pts = unpack(sol.x)
     return BAResult(
-        rvecs=cams[:, :3],
-        tvecs=cams[:, 3:],
+        rvecs=np.array([cv2.Rodrigues(r)[0].ravel() for r in R]),
+        tvecs=t,
         points=pts,
         rms_before_px=float(np.sqrt(np.mean(r0**2) * 2)),
         rms_after_px=float(np.sqrt(np.mean(sol.fun**2) * 2)),
-        evaluations=int(sol.nfev),
+        evaluations=evaluations,
     )
 
 
@@ -452,7 +504,7 @@ class SfmOptions:
     ba_growth: float = 1.2
     ba_max_evaluations: int = 30
     ba_final_evaluations: int = 100
-    huber_px: float = 1.0
+    huber_px: float | None = 1.0
     max_reg_trials: int = 3
     relative_fallback: bool = True
     min_scale_points: int = 3
@@ -470,22 +522,74 @@ class SfmResult:
     stats: dict = field(default_factory=dict)
 
 
+def epipolar_distances(F: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+    """Symmetric epipolar distance (px) of every point of x1 (N, 2) to every one of x2
+    (M, 2) under F (x2ᵀ F x1 = 0): the larger of the two point-to-line distances, (N, M)."""
+    h1 = np.c_[x1, np.ones(len(x1))]
+    h2 = np.c_[x2, np.ones(len(x2))]
+    l2 = h1 @ F.T  # lines in image 2, one per point of image 1
+    l1 = h2 @ F  # lines in image 1, one per point of image 2
+    alg = np.abs(l2 @ h2.T)  # |x2ᵀ F x1|, (N, M)
+    d2 = alg / (np.linalg.norm(l2[:, :2], axis=1)[:, None] + 1e-300)
+    d1 = alg / (np.linalg.norm(l1[:, :2], axis=1)[None, :] + 1e-300)
+    return np.maximum(d1, d2)
+
+
+def guided_matches(
+    f1: Features, f2: Features, F: np.ndarray, ratio: float = 0.65, threshold_px: float = 2.0
+) -> np.ndarray:
+    """Matches found again under a pair's fundamental matrix: for each keypoint of the
+    first image, its two nearest descriptors among the second image's keypoints within
+    `threshold_px` of its epipolar line, kept by Lowe's ratio test; one to one (the
+    closest wins). The same ratio as the first matching finds more here, since the
+    epipolar band leaves few look-alikes to compete."""
+    if len(f1.xy) < 2 or len(f2.xy) < 2:
+        return np.zeros((0, 2), int)
+    band = epipolar_distances(F, f1.xy, f2.xy) <= threshold_px
+    a, b = f1.desc.astype(np.float32), f2.desc.astype(np.float32)
+    d2 = np.sum(a * a, 1)[:, None] + np.sum(b * b, 1)[None, :] - 2.0 * (a @ b.T)
+    d2 = np.where(band, np.maximum(d2, 0.0), np.inf)
+    order = np.argpartition(d2, 1, axis=1)[:, :2]
+    rows = np.arange(len(a))
+    first = np.where(d2[rows, order[:, 0]] <= d2[rows, order[:, 1]], order[:, 0], order[:, 1])
+    second = np.where(first == order[:, 0], order[:, 1], order[:, 0])
+    best, next_ = np.sqrt(d2[rows, first]), np.sqrt(d2[rows, second])
+    ok = np.isfinite(best) & (best < ratio * next_)  # a lone candidate: next is inf, kept
+    q, t, dist = rows[ok], first[ok], best[ok]
+    keep = np.lexsort((dist, t))  # by target, closest first
+    t_sorted = t[keep]
+    lead = np.r_[True, t_sorted[1:] != t_sorted[:-1]]
+    out = np.c_[q[keep][lead], t_sorted[lead]]
+    return out[np.argsort(out[:, 0])]
+
+
 def verify_pairs(
     features: list[Features],
     pairs: list[tuple[int, int]],
     ratio: float = 0.65,
     threshold_px: float = 1.0,
     min_inliers: int = 20,
+    guided_px: float | None = None,
 ) -> dict[tuple[int, int], np.ndarray]:
-    """Ratio-test matches of each pair that a RANSAC fundamental matrix keeps."""
+    """Ratio-test matches of each pair that a RANSAC fundamental matrix keeps; with
+    `guided_px`, the pair's matches are then found again under that F (`guided_matches`,
+    the same ratio) and kept where they lie within `threshold_px` of their epipolar lines."""
     out = {}
     for i, j in pairs:
         m = match_ratio(features[i].desc, features[j].desc, ratio)
         if len(m) < min_inliers:
             continue
-        _, inl = fundamental_inliers(features[i].xy[m[:, 0]], features[j].xy[m[:, 1]], threshold_px)
-        if inl.sum() >= min_inliers:
-            out[(i, j)] = m[inl]
+        F, inl = fundamental_inliers(features[i].xy[m[:, 0]], features[j].xy[m[:, 1]], threshold_px)
+        if inl.sum() < min_inliers:
+            continue
+        m = m[inl]
+        if guided_px is not None:
+            g = guided_matches(features[i], features[j], F, ratio, guided_px)
+            d = epipolar_distances(F, features[i].xy[g[:, 0]], features[j].xy[g[:, 1]])
+            g = g[np.diagonal(d) <= threshold_px] if len(g) else g
+            if len(g) > len(m):
+                m = g
+        out[(i, j)] = m
     return out
 
 
