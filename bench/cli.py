@@ -412,6 +412,74 @@ def run(
         raise typer.Exit(code=1)
 
 
+@app.command("check-real")
+def check_real(
+    folder: Annotated[
+        Path,
+        typer.Argument(help="Real images with known cameras: a Middlebury folder (*_par.txt)."),
+    ],
+    method: Annotated[str, typer.Option(help="Method whose SfM step runs.")] = "classic",
+    out: Annotated[
+        Path, typer.Option("-o", "--out", help="Folder for the SfM output and check.json.")
+    ] = Path("check-real"),
+    set_: Annotated[
+        list[str] | None,
+        typer.Option("--set", help="Change one key of the SfM stage's conf: STAGE.KEY=VALUE."),
+    ] = None,
+    verbose: Annotated[bool, typer.Option("-v", "--verbose")] = False,
+) -> None:
+    """Check a method's SfM on real images with known cameras: it runs the method's SfM
+    step alone (every pair matched, the set's camera as a PINHOLE) and scores the cameras
+    it registered: registered fraction, centre RMSE after Sim(3), rotation error;
+    OUT/check.json (metres, radians)."""
+    _setup_logging(verbose)
+    try:
+        from .real import check_real as run_check
+
+        with err_console.status(f"check-real: {method} on {folder}"):
+            result = run_check(folder, method, out, stage_overrides(set_ or []))
+    except KNOWN_ERRORS as exc:
+        _fail(exc)
+    console.print(check_table(result))
+    console.print(f"[bold]check[/] {out / 'check.json'}", soft_wrap=True)
+
+
+def check_table(result: dict):
+    """check-real's result in mm and degrees."""
+    import math
+
+    from rich.table import Table
+
+    def mm(v):
+        return "-" if v is None else f"{1000 * v:.3f}"
+
+    def deg(v):
+        return "-" if v is None else f"{math.degrees(v):.3f}"
+
+    table = Table(
+        title=f"{result['method']} ({result['stage']}: {result['preset']}) on "
+        f"{Path(result['folder']).name}"
+    )
+    for col in (
+        "registered",
+        "centre RMSE mm",
+        "centre max mm",
+        "rot. median °",
+        "rot. max °",
+        "time s",
+    ):
+        table.add_column(col, justify="right")
+    table.add_row(
+        f"{result['registered']}/{result['images']}",
+        mm(result["centre_rmse_m"]),
+        mm(result["centre_max_m"]),
+        deg(result["rotation_error_median_rad"]),
+        deg(result["rotation_error_max_rad"]),
+        f"{result['time_s']:.1f}",
+    )
+    return table
+
+
 # --------------------------------------------------------------------------- sweeps
 
 

@@ -85,6 +85,11 @@ class Conf(StageConf):
 
 confs = {"bundle-adjusted": Conf()}
 confs["no-ba"] = confs["bundle-adjusted"].model_copy(update={"bundle": False})
+# An unordered photo set (check-real's Temple ring): every pair matched.
+for _name in ("bundle-adjusted", "no-ba"):
+    confs[f"{_name}-photos"] = confs[_name].model_copy(update={"pairs": "exhaustive"})
+# check-real runs a method's SfM step with the photo preset of its video preset
+PHOTO_PRESETS = {"bundle-adjusted": "bundle-adjusted-photos", "no-ba": "no-ba-photos"}
 
 
 class PinholeView:

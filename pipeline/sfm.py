@@ -54,10 +54,15 @@ class Conf(StageConf):
     first_octave: -1 (COLMAP's default) doubles the image first: 3x slower than 0, but on
     the copper preset 0 lost the small features that hold the reconstruction together.
     fill_rounds / fill_max_frames: gap filling (see `main`).
+    pairing: which frames are matched: those within `overlap` in video order, or every
+    pair (`exhaustive`, for an unordered photo set such as a ring around an object);
+    guided_matching: COLMAP's matching again under each pair's two-view geometry.
     """
 
     mapper: Literal["incremental", "global"] = "incremental"
+    pairing: Literal["sequential", "exhaustive"] = "sequential"
     overlap: int = Field(10, ge=1)
+    guided_matching: bool = False
     max_features: int = Field(4096, ge=64)
     refine_intrinsics: bool = False
     min_matches: int = Field(15, ge=1)
@@ -73,6 +78,16 @@ class Conf(StageConf):
 
 confs = {"sequential-incremental": Conf()}
 confs["sequential-global"] = confs["sequential-incremental"].model_copy(update={"mapper": "global"})
+# An unordered photo set (check-real's Temple ring): every pair matched, no video to fill
+# gaps from.
+confs["exhaustive-photos"] = confs["sequential-incremental"].model_copy(
+    update={"pairing": "exhaustive", "fill_rounds": 0, "guided_matching": True}
+)
+# check-real runs a method's SfM step with the photo preset of its video preset
+PHOTO_PRESETS = {
+    "sequential-incremental": "exhaustive-photos",
+    "sequential-global": "exhaustive-photos",
+}
 
 
 def _extract(conf: Conf, db: Path, images: Path, camera: pycolmap.Camera, names: list[str]) -> None:
@@ -91,6 +106,17 @@ def _extract(conf: Conf, db: Path, images: Path, camera: pycolmap.Camera, names:
         reader_options=reader,
         extraction_options=extraction,
     )
+
+
+def _match(conf: Conf, db: Path) -> None:
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.guided_matching = conf.guided_matching
+    if conf.pairing == "exhaustive":
+        pycolmap.match_exhaustive(db, matching_options=matching)
+        return
+    pairing = pycolmap.SequentialPairingOptions()
+    pairing.overlap = conf.overlap
+    pycolmap.match_sequential(db, matching_options=matching, pairing_options=pairing)
 
 
 def _map(conf: Conf, db: Path, images: Path, models: Path) -> dict:
@@ -184,9 +210,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
         with timed(timings, "extract", add=True):
             _extract(conf, db, images, camera, new_names)
         with timed(timings, "match", add=True):
-            pairing = pycolmap.SequentialPairingOptions()
-            pairing.overlap = conf.overlap
-            pycolmap.match_sequential(db, pairing_options=pairing)
+            _match(conf, db)
         models_dir = work / f"models-{round_}"
         models_dir.mkdir()
         with timed(timings, "map", add=True):
