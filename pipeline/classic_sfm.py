@@ -53,7 +53,9 @@ class Conf(StageConf):
     the horizontal field of view kept of a fisheye frame; guided_px: once a pair's RANSAC
     F is found, its matches are searched again within this distance of the epipolar lines
     at the same ratio (`opencv_sfm.guided_matches`; None: off, 003's matching as it was) —
-    on Temple's sparse ring it is what gives enough three-view tracks to link every view.
+    on Temple's sparse ring it is what gives enough three-view tracks to link every view;
+    pose_guided_deg / pose_guided_px: matching again under the estimated poses before the
+    final adjustment (see `opencv_sfm.SfmOptions`).
     The rest: see `opencv_sfm.SfmOptions`."""
 
     max_features: int = Field(8000, ge=64)
@@ -63,6 +65,8 @@ class Conf(StageConf):
     overlap: int = Field(10, ge=1)
     fundamental_px: float = Field(1.0, gt=0)
     guided_px: float | None = Field(2.0, gt=0)
+    pose_guided_deg: float | None = Field(50.0, gt=0, le=180)
+    pose_guided_px: float = Field(2.0, gt=0)
     min_pair_inliers: int = Field(20, ge=8)
     init_min_angle_deg: float = Field(3.0, gt=0)
     pnp_px: float = Field(2.0, gt=0)

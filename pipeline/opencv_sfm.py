@@ -15,8 +15,13 @@ No file is read or written here: the stage `classic_sfm` does that.
 
 from __future__ import annotations
 
+import ctypes
+import functools
 import logging
 import math
+import re
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import cv2
@@ -287,6 +292,46 @@ class BAResult:
     evaluations: int
 
 
+@functools.cache
+def _numpy_openblas() -> tuple | None:
+    """numpy's OpenBLAS thread count (get, set), where it is the scipy-openblas build."""
+    try:
+        with open("/proc/self/maps") as f:
+            found = re.findall(r"(/\S*numpy\.libs/\S*openblas\S*\.so\S*)", f.read())
+        if not found:
+            return None
+        lib = ctypes.CDLL(found[0])
+        for stem in ("scipy_openblas", "openblas"):
+            for tail in ("64_", ""):
+                get = getattr(lib, f"{stem}_get_num_threads{tail}", None)
+                put = getattr(lib, f"{stem}_set_num_threads{tail}", None)
+                if get is not None and put is not None:
+                    get.restype = ctypes.c_int
+                    put.argtypes = [ctypes.c_int]
+                    return get, put
+    except OSError:
+        return None
+    return None
+
+
+@contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """numpy's OpenBLAS on one thread for the block: the sparse solver's thousands of
+    small vector products (lsmr) took 10× longer with OpenBLAS's threads on two busy
+    cores (14.5 s against 1.5 s for one adjustment of 10 Temple views)."""
+    blas = _numpy_openblas()
+    if blas is None:
+        yield
+        return
+    get, put = blas
+    before = get()
+    put(1)
+    try:
+        yield
+    finally:
+        put(before)
+
+
 def skew(v: np.ndarray) -> np.ndarray:
     """[v]× of each row of v (N, 3): (N, 3, 3)."""
     out = np.zeros((len(v), 3, 3))
@@ -341,7 +386,26 @@ def bundle_adjust(
     mask = np.ones((2 * m, 9), bool)
     mask[~np.repeat(free[obs.cam], 2), :6] = False
     rows, cols = rows[mask], cols[mask]
-    shape = (2 * m, 6 * n_free + 3 * n_pt)
+    # The scale: the distance from the first fixed camera to the first free one that is
+    # away from it stays as it was (one stiff residual), so no direction of the problem
+    # is free (a free scale left the sparse solver iterating on a singular system).
+    centres0 = -np.einsum("nji,nj->ni", R0, t0)
+    anchor = next((c for c in range(n_cam) if not free[c]), None)
+    held = None
+    if anchor is not None:
+        far = [
+            c
+            for c in range(n_cam)
+            if free[c] and np.linalg.norm(centres0[c] - centres0[anchor]) > 1e-9
+        ]
+        held = far[0] if far else None
+    if held is not None:
+        c_anchor = centres0[anchor]
+        d0 = float(np.linalg.norm(centres0[held] - c_anchor))
+        weight = 1e4 / d0  # a relative scale change of 1e-4 costs as much as 1 px
+        rows = np.r_[rows, np.full(6, 2 * m)]
+        cols = np.r_[cols, 6 * slot[held] + np.arange(6)]
+    shape = (2 * m + (held is not None), 6 * n_free + 3 * n_pt)
 
     def unpack(p: np.ndarray):
         delta = np.zeros((n_cam, 3))
@@ -358,10 +422,19 @@ def bundle_adjust(
         z = np.where(np.abs(Xc[:, 2]) < 1e-9, 1e-9, Xc[:, 2])
         return delta, R, RX, Xc, z
 
+    def scale_term(p: np.ndarray):
+        """t_h + R_h c_a = R_h (c_a - c_h): its norm is the held distance."""
+        delta, R, t, _ = unpack(p)
+        v = t[held] + R[held] @ c_anchor
+        return delta, R, v, float(np.linalg.norm(v))
+
     def residuals(p: np.ndarray) -> np.ndarray:
         _, _, _, Xc, z = camera_points(p)
         uv = Xc[:, :2] / z[:, None] * f + K[:2, 2]
-        return (uv - obs.xy).ravel()
+        r = (uv - obs.xy).ravel()
+        if held is None:
+            return r
+        return np.r_[r, weight * (scale_term(p)[3] - d0)]
 
     def jac_fn(p: np.ndarray) -> csr_matrix:
         delta, R, RX, Xc, z = camera_points(p)
@@ -372,7 +445,14 @@ def bundle_adjust(
         P[:, 1, 2] = -f[1] * Xc[:, 1] / z**2
         J_rot = -skew(RX) @ left_jacobian(delta)[obs.cam]
         vals = np.concatenate([P @ J_rot, P, P @ R[obs.cam]], axis=2)  # (m, 2, 9)
-        return csr_matrix((vals.reshape(2 * m, 9)[mask], (rows, cols)), shape=shape)
+        vals = vals.reshape(2 * m, 9)[mask]
+        if held is not None:
+            d_h, R_h, v, norm = scale_term(p)
+            u = v / max(norm, 1e-300)
+            Rc = (R_h[held] @ c_anchor)[None]
+            d_rot = u @ (-skew(Rc)[0] @ left_jacobian(d_h[held][None])[0])
+            vals = np.r_[vals, weight * d_rot, weight * u]
+        return csr_matrix((vals, (rows, cols)), shape=shape)
 
     p0 = np.r_[np.c_[np.zeros((n_free, 3)), t0[free]].ravel(), np.asarray(points, float).ravel()]
     r0 = residuals(p0)
@@ -380,21 +460,22 @@ def bundle_adjust(
     # the robust loss alone crawls (50 evaluations left 7 px of a 14 px start where the
     # plain loss took 5 to reach the noise); then the Huber loss from there.
     options = dict(jac=jac_fn, method="trf", tr_solver="lsmr", x_scale="jac", xtol=1e-10)
-    sol = least_squares(
-        residuals, p0, loss="linear", max_nfev=max_evaluations, ftol=1e-8, **options
-    )
-    evaluations = int(sol.nfev)
-    if huber_px is not None:
+    with one_blas_thread():
         sol = least_squares(
-            residuals,
-            sol.x,
-            loss="huber",
-            f_scale=huber_px,
-            max_nfev=max(1, max_evaluations // 2),
-            ftol=1e-6,
-            **options,
+            residuals, p0, loss="linear", max_nfev=max_evaluations, ftol=1e-8, **options
         )
-        evaluations += int(sol.nfev)
+        evaluations = int(sol.nfev)
+        if huber_px is not None:
+            sol = least_squares(
+                residuals,
+                sol.x,
+                loss="huber",
+                f_scale=huber_px,
+                max_nfev=max(1, max_evaluations // 2),
+                ftol=1e-6,
+                **options,
+            )
+            evaluations += int(sol.nfev)
     _, R, t, pts = unpack(sol.x)
     return BAResult(
         rvecs=np.array([cv2.Rodrigues(r)[0].ravel() for r in R]),
@@ -489,7 +570,14 @@ class SfmOptions:
     that grows the model by ba_growth (and at the end); max_reg_trials: how often a view
     that failed PnP is tried again; relative_fallback: when no view registers by PnP,
     register the one with most verified matches to a registered view by `recoverPose`
-    and the scale from min_scale_points points or more (`register_relative`)."""
+    and the scale from min_scale_points points or more (`register_relative`);
+    pose_guided_deg: once every view that can be is registered, the pairs of registered
+    views whose optical axes are within this angle and that matching did not link (or
+    linked with fewer matches) are matched under the F of their estimated poses
+    (`guided_matches`, the same ratio, pose_guided_px wide), the points triangulated again from
+    the longer tracks, then the final adjustment; None: off. On Temple's sparse ring the
+    views two apart (45°) are rarely linked by matching alone, and the chain of
+    two-view links bends without them."""
 
     fundamental_px: float = 1.0
     min_pair_inliers: int = 20
@@ -508,6 +596,9 @@ class SfmOptions:
     max_reg_trials: int = 3
     relative_fallback: bool = True
     min_scale_points: int = 3
+    pose_guided_deg: float | None = 50.0
+    pose_guided_px: float = 2.0
+    ratio: float = 0.65
 
 
 @dataclass
@@ -802,6 +893,8 @@ def incremental_sfm(
             stats["bundle"].append(model.adjust(opt.ba_max_evaluations))
             model.filter()
             last_ba = len(model.poses)
+    if opt.pose_guided_deg is not None and len(model.poses) > 2:
+        model = _densify(model, verified, stats)
     if opt.bundle:  # a final, longer adjustment, then once more after its filter
         stats["bundle"].append(model.adjust(opt.ba_final_evaluations))
         stats["bundle"].append(model.adjust(opt.ba_max_evaluations))
@@ -820,6 +913,43 @@ def incremental_sfm(
         point_tracks.append(np.c_[images, _kp_of(model, pts[k], images)].astype(int))
     stats["reprojection_rms_px"] = float(np.sqrt(np.mean(err[good] ** 2))) if good.any() else None
     return SfmResult(dict(model.poses), model.X[pts].copy(), point_tracks, (i, j), stats)
+
+
+def fundamental_from_poses(K: np.ndarray, pose1, pose2) -> np.ndarray:
+    """F of two posed views of one pinhole camera (x2ᵀ F x1 = 0)."""
+    R = pose2[0] @ pose1[0].T
+    t = np.asarray(pose2[1]) - R @ np.asarray(pose1[1])
+    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+    Ki = np.linalg.inv(K)
+    return Ki.T @ tx @ R @ Ki
+
+
+def _densify(model: _Model, verified: dict, stats: dict) -> _Model:
+    """The model with pose-guided matches (see SfmOptions.pose_guided_deg): new tracks
+    from all matches, the poses kept, every point triangulated again and filtered."""
+    opt, K, f = model.opt, model.K, model.f
+    cams = sorted(model.poses)
+    axes = {c: model.poses[c][0][2] for c in cams}
+    matches = dict(verified)
+    added = 0
+    for a_i, i in enumerate(cams):
+        for j in cams[a_i + 1 :]:
+            if math.degrees(math.acos(np.clip(axes[i] @ axes[j], -1, 1))) > opt.pose_guided_deg:
+                continue
+            F = fundamental_from_poses(K, model.poses[i], model.poses[j])
+            g = guided_matches(f[i], f[j], F, opt.ratio, opt.pose_guided_px)
+            if len(g) >= opt.min_pair_inliers and len(g) > len(matches.get((i, j), ())):
+                added += (i, j) not in matches
+                matches[(i, j)] = g
+    tracks, track_of = build_tracks([len(x.xy) for x in f], matches)
+    dense = _Model(f, tracks, track_of, K, opt)
+    dense.poses = dict(model.poses)
+    for c in cams:
+        dense.triangulate_new(c)
+    dense.filter()
+    stats["pose_guided"] = {"pairs_added": added, "pairs": len(matches), "tracks": len(tracks)}
+    log.debug("pose-guided matching: %d pairs added, %d tracks", added, len(tracks))
+    return dense
 
 
 def _register_by_pair(

@@ -79,9 +79,10 @@ class Conf(StageConf):
 confs = {"sequential-incremental": Conf()}
 confs["sequential-global"] = confs["sequential-incremental"].model_copy(update={"mapper": "global"})
 # An unordered photo set (check-real's Temple ring): every pair matched, no video to fill
-# gaps from.
+# gaps from, GLOMAP's global mapper (on Temple 16/16 at 1.85 mm where the incremental one
+# gave 2.8 mm, 3.3 mm with guided matching; docs/results-003.md).
 confs["exhaustive-photos"] = confs["sequential-incremental"].model_copy(
-    update={"pairing": "exhaustive", "fill_rounds": 0, "guided_matching": True}
+    update={"pairing": "exhaustive", "fill_rounds": 0, "mapper": "global"}
 )
 # check-real runs a method's SfM step with the photo preset of its video preset
 PHOTO_PRESETS = {

@@ -99,7 +99,7 @@ def test_a_method_or_change_it_cannot_run_is_one_line_exit_1(tmp_path, args, mes
 
 def test_classic_on_temple_registers_every_image_within_goal(tmp_path):
     """The goals measured (docs/results-003.md): 16/16; the RMSE bound is what was met
-    (2.05 mm) with some margin, not the issue's 1 mm."""
+    (2.0 mm) with some margin, not the issue's 1 mm."""
     if not TEMPLE.is_dir():
         pytest.skip(f"{TEMPLE}: not here")
     out = tmp_path / "check"

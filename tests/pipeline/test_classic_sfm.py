@@ -75,6 +75,11 @@ def test_two_view_geometry_recovers_a_known_relative_pose():
     assert angle_deg(t, t_true) < 2.0  # the direction; recoverPose gives |t| = 1
     assert math.isclose(np.linalg.norm(t), 1.0, rel_tol=1e-6)
     assert mask.mean() > 0.8
+    F_poses = cv_sfm.fundamental_from_poses(K, (R1, t1), (R2, t2))
+    x1_true = cv_sfm.project(K, R1, t1, X)[0]
+    x2_true = cv_sfm.project(K, R2, t2, X)[0]
+    d = cv_sfm.epipolar_distances(F_poses, x1_true[:20], x2_true[:20])
+    assert np.diagonal(d).max() < 1e-6
 
 
 def test_triangulation_and_pnp_registration_on_a_synthetic_scene():
@@ -134,6 +139,9 @@ def test_bundle_adjustment_reduces_a_known_perturbation():
     before, after = err(centres(rv_p, tv_p)), err(centres(res.rvecs, res.tvecs))
     assert after < before / 5 and after < 0.01
     assert np.allclose(res.rvecs[0], rv[0]) and np.allclose(res.tvecs[0], tv[0])  # the gauge
+    c = centres(res.rvecs, res.tvecs)
+    c_p = centres(rv_p, tv_p)  # and the scale: camera 1 stays as far from camera 0
+    assert math.isclose(np.linalg.norm(c[1] - c[0]), np.linalg.norm(c_p[1] - c_p[0]), rel_tol=1e-3)
 
 
 def synthetic_features(poses, X, rng, noise_px=0.2, visible=0.8):
