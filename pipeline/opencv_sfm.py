@@ -646,6 +646,8 @@ def guided_matches(
     second = np.where(first == order[:, 0], order[:, 1], order[:, 0])
     best, next_ = np.sqrt(d2[rows, first]), np.sqrt(d2[rows, second])
     ok = np.isfinite(best) & (best < ratio * next_)  # a lone candidate: next is inf, kept
+    if not ok.any():
+        return np.zeros((0, 2), int)
     q, t, dist = rows[ok], first[ok], best[ok]
     keep = np.lexsort((dist, t))  # by target, closest first
     t_sorted = t[keep]

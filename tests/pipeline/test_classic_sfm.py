@@ -195,6 +195,9 @@ def test_guided_matching_keeps_the_ratio_and_the_epipolar_band():
     assert len(np.unique(g[:, 1])) == len(g)  # one to one
     assert len(g) >= inl.sum()
     assert (id1[g[:, 0]] == id2[g[:, 1]]).mean() > 0.99  # a match joins the same point
+    # no keypoint near any epipolar line: no match, an empty (0, 2) array
+    far = cv_sfm.Features(f2.xy + [0.0, 5000.0], f2.desc)
+    assert cv_sfm.guided_matches(f1, far, F, 0.65, 2.0).shape == (0, 2)
     assert len(g) > 0.95 * len(X)
 
 
@@ -289,3 +292,20 @@ def test_the_classic_stage_refuses_a_frame_of_another_size_naming_it(tmp_path):
     with pytest.raises(InputError) as err:
         classic_sfm.main(classic_sfm.confs["bundle-adjusted"], inputs, tmp_path / "run")
     assert "000001.png: 64x40 pixels, the camera is 64x48" in one_line(err)
+
+
+@pytest.mark.slow
+def test_classic_reconstructs_tiny_end_to_end(tiny_dataset, tmp_path):
+    """The fisheye frames through the pinhole view, the model as pycolmap's stage writes
+    it, and every later stage of videoscope-unwrap's chain reading it unchanged."""
+    import json
+
+    from pipeline.runner import reconstruct
+
+    result = reconstruct(tiny_dataset, "classic", tmp_path / "run")
+    assert result.status == "complete", result.reason
+    info = json.loads((tmp_path / "run" / "sfm.json").read_text())
+    assert info["mapper"] == "classic-opencv" and info["registered_fraction"] >= 0.9
+    assert info["pinhole_view"]["fisheye_fov_deg"] == 120.0
+    for name in ("sparse/cameras.bin", "fit.json", "panorama.png", "mesh.ply"):
+        assert (tmp_path / "run" / name).is_file(), name
