@@ -266,7 +266,11 @@ class RingConf:
     the line's strongest one to be a candidate; window_px: half width of the peak window
     (background, half-maximum crossings); max_width_px: widest accepted stripe (full width
     at half maximum along the line); gate_px: largest departure of a line's peak from
-    the running median of its neighbours (`neighbours` lines either side)."""
+    the running median of its neighbours (`neighbours` lines either side);
+    smooth_lines: the radius is averaged over this many lines either side, those within
+    `smooth_px` of it (the stripe is smooth over a few pixels; the average takes out
+    the render and sensor noise of single lines: stainless-80mm 0.20 → 0.12 px median;
+    a gap's edge averages over the lines it has)."""
 
     weights: tuple[float, float, float] = (1.0, -0.5, -0.5)
     min_contrast: float = 12.0
@@ -275,6 +279,8 @@ class RingConf:
     max_width_px: float = 8.0
     gate_px: float = 2.5
     neighbours: int = 6
+    smooth_lines: int = 2
+    smooth_px: float = 1.0
 
 
 def contrast_image(image: np.ndarray, weights: tuple[float, float, float]) -> np.ndarray:
@@ -392,7 +398,20 @@ def extract_ring(image: np.ndarray, scan: RadialScan, conf: RingConf = RingConf(
     radius = np.where(ok, scan.radii[0] + pos * step, np.nan)
     # Final continuity check on the refined radii.
     smooth = circular_running_median(radius, conf.neighbours)
-    return np.where(np.abs(radius - smooth) <= conf.gate_px, radius, np.nan)
+    radius = np.where(np.abs(radius - smooth) <= conf.gate_px, radius, np.nan)
+    return circular_close_mean(radius, conf.smooth_lines, conf.smooth_px)
+
+
+def circular_close_mean(values: np.ndarray, half: int, within: float) -> np.ndarray:
+    """Mean of each value with those of its ±half neighbours (wrapping) that lie within
+    `within` of it; NaN stays NaN."""
+    total, count = np.zeros(len(values)), np.zeros(len(values))
+    for shift in range(-half, half + 1):
+        other = np.roll(values, shift)
+        close = np.isfinite(other) & (np.abs(other - values) <= within)
+        total += np.where(close, other, 0.0)
+        count += close
+    return np.where(count > 0, total / np.maximum(count, 1), np.nan)
 
 
 # --------------------------------------------------------------------------- calibration

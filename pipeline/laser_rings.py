@@ -56,6 +56,8 @@ class Conf(StageConf):
     max_width_px: float = Field(8.0, gt=0)
     gate_px: float = Field(2.5, gt=0)
     neighbours: int = Field(6, ge=0)
+    smooth_lines: int = Field(2, ge=0)
+    smooth_px: float = Field(1.0, gt=0)
     threads: int = Field(2, ge=1)
 
     def ring(self) -> RingConf:
