@@ -67,6 +67,7 @@ def scores(ate_m: float, coverage: float, disp_m: float, total_s: float) -> dict
         ("surface.mesh_coverage", 0.8, "1"),
         ("surface.panorama_area", 0.25, "m^2"),
         ("fit.diameter_error", 0.01, "1"),
+        ("profile.error_mean", 0.0001, "m"),
         ("cost.total_s", total_s, "s"),
     ]
     return {"metrics": [{"name": n, "value": v, "unit": u} for n, v, u in metrics]}
@@ -204,7 +205,8 @@ def test_tables_have_one_row_per_job(built: Built) -> None:
     ]
     # The catalogue's columns, in its order: registered, ATE (mm), diameter error, mesh
     # coverage, panorama area (mm²), panorama coverage, displacement median and p95 (mm),
-    # total time (s): the "new" sweep's values, converted.
+    # a profiler's usable rings, profile error (mm) and ring diameter error, total time
+    # (s): the "new" sweep's values, converted ("—" where a job has none).
     assert [c.name for c in catalogue.columns()] == [
         "trajectory.registered_fraction",
         "trajectory.ate_rmse_sim3",
@@ -214,10 +216,16 @@ def test_tables_have_one_row_per_job(built: Built) -> None:
         "surface.panorama_coverage",
         "panorama.displacement_median",
         "panorama.displacement_p95",
+        "profile.usable_fraction",
+        "profile.error_mean",
+        "profile.diameter_error",
         "cost.total_s",
     ]
-    assert rows[0][4:] == ["0.95", "1.2", "0.01", "0.8", "2.5e+05", "0.9", "0.4", "1.2", "60"]
-    assert rows[2][4:] == ["—"] * 9
+    assert rows[0][4:] == [
+        *["0.95", "1.2", "0.01", "0.8", "2.5e+05", "0.9", "0.4", "1.2"],
+        *["—", "0.1", "—", "60"],
+    ]
+    assert rows[2][4:] == ["—"] * 12
     [failed] = page.rows["failed"]
     assert failed[:4] == ["steel", "colmap", "1", "steel-colmap-1"]
     assert failed[4] == EVIL  # the escaped reason reads back as the original text
