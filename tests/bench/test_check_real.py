@@ -16,7 +16,9 @@ import pytest
 from bench.metrics.cameras import camera_errors
 
 BOREBENCH = Path(sys.executable).with_name("borebench")
-TEMPLE = Path(__file__).resolve().parents[3] / "shared/data/middlebury-temple-sparse-ring"
+# A copy of ../shared/data/middlebury-temple-sparse-ring (3.9 MB, its README.txt kept), so
+# the real-data check runs from any clone.
+TEMPLE = Path(__file__).resolve().parents[1] / "data/middlebury-temple-sparse-ring"
 
 
 def run(*args: str) -> subprocess.CompletedProcess:
@@ -51,8 +53,6 @@ def test_camera_errors_are_zero_through_a_similarity_and_see_a_moved_camera():
 
 
 def copy_temple(tmp_path: Path) -> Path:
-    if not TEMPLE.is_dir():
-        pytest.skip(f"{TEMPLE}: not here")
     folder = tmp_path / "temple"
     shutil.copytree(TEMPLE, folder)
     return folder
@@ -91,8 +91,6 @@ def test_a_malformed_par_file_names_the_file_and_line_exit_1(tmp_path):
     ],
 )
 def test_a_method_or_change_it_cannot_run_is_one_line_exit_1(tmp_path, args, message):
-    if not TEMPLE.is_dir():
-        pytest.skip(f"{TEMPLE}: not here")
     line = one_line_error(run("check-real", str(TEMPLE), "-o", str(tmp_path / "o"), *args))
     assert message in line
 
@@ -100,8 +98,6 @@ def test_a_method_or_change_it_cannot_run_is_one_line_exit_1(tmp_path, args, mes
 def test_classic_on_temple_registers_every_image_within_goal(tmp_path):
     """The goals measured (docs/results-003.md): 16/16; the RMSE bound is what was met
     (2.0 mm) with some margin, not the issue's 1 mm."""
-    if not TEMPLE.is_dir():
-        pytest.skip(f"{TEMPLE}: not here")
     out = tmp_path / "check"
     result = run("check-real", str(TEMPLE), "--method", "classic", "-o", str(out))
     assert result.returncode == 0, result.stderr
