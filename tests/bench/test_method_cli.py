@@ -188,12 +188,13 @@ def test_a_run_and_its_outputs_as_files_get_the_same_scores(tiny_run, tmp_path):
             # zero (a scale error of 1e-3) by a few 1e-9 absolute.
             tolerance = {"rel": 0} if exact else {"rel": 1e-6, "abs": 1e-7}
             assert theirs[name] == pytest.approx(own[name], **tolerance), name
-        # Open3D's multi-threaded ICP is not bitwise repeatable (its transform moves by some
-        # 10 µm between two calls on the same clouds here), so geometry values are compared
-        # loosely; how they were made must be the same to the letter.
+        # Open3D's multi-threaded ICP is not bitwise repeatable, and on a near-cylinder the
+        # turn about the axis is hardly observed: from the TUM-rounded start it ended where
+        # geometry.completeness_mean moved by 6 % (CI, 2026-12-17). So geometry values are
+        # compared loosely; how they were made must be the same to the letter.
         for m in their_metrics:
             if m["name"].startswith("geometry."):
-                assert m["value"] == pytest.approx(own[m["name"]], rel=2e-2, abs=1e-6)
+                assert m["value"] == pytest.approx(own[m["name"]], rel=0.15, abs=1e-6)
                 for key in ("points", "kind", "alignment", "tau_m", "wall_points", "source"):
                     assert m["params"].get(key) == own_params[m["name"]].get(key), key
         for heatmap in ("panorama_displacement.png", "geometry_heatmap.png"):
