@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import itertools
 import logging
-import os
 import shutil
 from pathlib import Path
 from typing import Literal
@@ -33,6 +32,7 @@ from formats.names import frame_names
 from formats.observed import read_camera
 
 from . import opencv_sfm as cv_sfm
+from .colmap_model import link_frames
 from .stage import Observed, Produced, StageConf, timed
 
 log = logging.getLogger(__name__)
@@ -142,16 +142,6 @@ def pairs_to_match(n: int, conf: Conf) -> list[tuple[int, int]]:
     if conf.pairs == "exhaustive":
         return list(itertools.combinations(range(n), 2))
     return [(i, j) for i in range(n) for j in range(i + 1, min(n, i + 1 + conf.overlap))]
-
-
-def link_frames(frames: Path, images: Path) -> None:
-    """The frames in SfM's own image folder, as hard links (copies where there are none)."""
-    images.mkdir(parents=True)
-    for name in frame_names(frames):
-        try:
-            os.link(frames / name, images / name)
-        except OSError:
-            shutil.copy2(frames / name, images / name)
 
 
 def build_model(

@@ -5,12 +5,15 @@ Registered images come in name order, which is video order (formats.names).
 
 from __future__ import annotations
 
+import os
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pycolmap
 
 from formats.errors import InputError
+from formats.names import frame_names
 
 
 def read_model(path: Path) -> pycolmap.Reconstruction:
@@ -49,3 +52,14 @@ def model_points(rec: pycolmap.Reconstruction) -> np.ndarray:
 def first_image_up(rec: pycolmap.Reconstruction) -> np.ndarray:
     """The first registered image's up direction (−y of its camera) in the model frame."""
     return -registered_images(rec)[0].cam_from_world().rotation.matrix()[1]
+
+
+def link_frames(frames: Path, images: Path) -> None:
+    """The extracted frames in an SfM stage's own image folder, as hard links (copies where
+    the file system has none): SfM adds frames there, never in the frames stage's folder."""
+    images.mkdir(parents=True)
+    for name in frame_names(frames):
+        try:
+            os.link(frames / name, images / name)
+        except OSError:
+            shutil.copy2(frames / name, images / name)

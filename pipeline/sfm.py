@@ -10,7 +10,6 @@ added from the video) stay in `sfm/images/`, which later stages read with the mo
 from __future__ import annotations
 
 import logging
-import os
 import shutil
 from pathlib import Path
 from typing import Literal
@@ -26,6 +25,7 @@ from formats.names import frame_index, frame_name, frame_names
 from formats.observed import read_camera
 from formats.video import read_frames
 
+from .colmap_model import link_frames
 from .stage import Observed, Produced, StageConf, timed
 
 log = logging.getLogger(__name__)
@@ -173,17 +173,6 @@ def fill_gaps(video: Path, images: Path, ranges: list[tuple[int, int]], limit: i
         if k >= max(wanted):
             break
     return added
-
-
-def link_frames(frames: Path, images: Path) -> None:
-    """The extracted frames in SfM's own image folder, as hard links (copies where the file
-    system has none): SfM adds frames there, never in the frames stage's folder."""
-    images.mkdir(parents=True)
-    for name in frame_names(frames):
-        try:
-            os.link(frames / name, images / name)
-        except OSError:
-            shutil.copy2(frames / name, images / name)
 
 
 def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
