@@ -12,11 +12,11 @@ class DatasetLayout:
     truth: str = "truth"
     # in observed/
     video: str = "video.mp4"
-    camera: str = "camera.json"
+    camera: str = "camera.json"  # also in truth/: the camera the frames were rendered with
     inspection: str = "inspection.json"
     laser: str = "laser.json"  # also in truth/: the actual geometry
     steps: str = "steps.json"  # a stepping robot's positions, one per frame
-    calibration: str = "calibration"
+    calibration: str = "calibration"  # clips filmed before the inspection (laser/, checkerboard/)
     # in truth/
     trajectory: str = "trajectory.tum"
     model: str = "model"
@@ -36,6 +36,8 @@ class RunLayout:
     """The files of a run folder that stages hand over and the bench reads."""
 
     run: str = "run.json"
+    camera: str = "camera.json"  # the camera the stages use: nominal, or calibrated from a clip
+    calibration: str = "calibration.json"  # how camera.json was obtained (source, RMS, frames)
     frames: str = "frames"
     frames_record: str = "frames.json"
     frames_mask: str = "frames_mask.png"
