@@ -31,23 +31,31 @@ from .imaging import to_uint8
 from .laser import laser_geometry
 from .scene import SceneModel
 from .seeding import stream
-from .spec import Spec
+from .spec import NominalError, Spec
 
 # --------------------------------------------------------------------------- observed
 
 
+def nominal_error(spec: Spec) -> NominalError:
+    """The nominal camera's error, a bare number e read as (e, e, 0.1 e)."""
+    err = spec.probe.camera.calibration_error
+    if isinstance(err, NominalError):
+        return err
+    return NominalError(focal=err, principal_point=err, distortion=0.1 * err)
+
+
 def nominal_camera(spec: Spec, true: CameraModel) -> CameraModel:
     """The calibration an inspector would have: the truth, perturbed by calibration_error."""
-    err = spec.probe.camera.calibration_error
-    if err == 0 or true.model == "EQUIRECTANGULAR":
+    err = nominal_error(spec)
+    if err == NominalError() or true.model == "EQUIRECTANGULAR":
         return true
     rng = stream(spec.seed, "calibration")
     p = np.array(true.params, dtype=np.float64)
-    p[0:2] *= 1 + err * rng.normal(size=2)
-    p[2] += err * true.width * rng.normal()
-    p[3] += err * true.height * rng.normal()
+    p[0:2] *= 1 + err.focal * rng.normal(size=2)
+    p[2] += err.principal_point * true.width * rng.normal()
+    p[3] += err.principal_point * true.height * rng.normal()
     if true.model == "OPENCV_FISHEYE":
-        p[4:8] += err * 0.1 * rng.normal(size=4)
+        p[4:8] += err.distortion * rng.normal(size=4)
     return CameraModel(true.model, true.width, true.height, tuple(p.tolist()), true.max_theta)
 
 
@@ -148,6 +156,7 @@ def write_truth_static(root: Path, model: SceneModel, times: np.ndarray, poses: 
     if model.spec.probe.laser is not None:
         write_laser(truth / DATASET.laser, laser_geometry(model.spec))
     write_tum(truth / DATASET.trajectory, times, poses)
+    write_camera(truth / DATASET.camera, model.camera.to_json())  # what rendered the frames
     write_colmap_model(truth / DATASET.model, model.camera, poses)
     solid = concat_meshes([s.mesh for s in model.surfaces if s.kind != "water"])
     write_mesh_ply(truth / DATASET.surface, solid.vertices, solid.faces, solid.normals)

@@ -94,6 +94,14 @@ def metered_factor(signal: np.ndarray, weights: np.ndarray, target: float) -> fl
     return math.sqrt(lo * hi)
 
 
+def highlight_factor(signal: np.ndarray, valid: np.ndarray, level: float = 0.85) -> float:
+    """Factor A that puts the brightest 0.5 % of the image at `level`: exposure locked on
+    the highlights, as one sets a camera for a calibration board (no clipped whites)."""
+    luma = signal[valid] @ LUMA
+    top = float(np.percentile(luma, 99.5)) if luma.size else 0.0
+    return level / top if top > 0 else 1.0
+
+
 def expose(
     signal_at_unit: np.ndarray,
     *,

@@ -18,8 +18,10 @@ import math
 import numpy as np
 
 from .camera_models import pixel_rays, project
+from .geometry import TriMesh
 from .laser import laser_geometry, ray_directions, sheet_sigma
 from .laser_emitter import emitter_dict, set_laser_pose
+from .lighting import led_poses
 from .scene import SceneModel, platform_mesh
 from .sensors import register, set_pose
 from .spec import Spec
@@ -117,7 +119,10 @@ def _daylight(model: SceneModel) -> dict:
 
 
 def _sensor(model: SceneModel) -> dict:
-    cam = model.camera
+    return _colmap_sensor(model.camera, model.spec.render.spp)
+
+
+def _colmap_sensor(cam, spp: int) -> dict:
     return {
         "type": register(cam),
         "shutter_open": 0.0,
@@ -129,7 +134,7 @@ def _sensor(model: SceneModel) -> dict:
             "rfilter": {"type": "box"},
             "pixel_format": "rgb",
         },
-        "sampler": {"type": SAMPLER, "sample_count": model.spec.render.spp},
+        "sampler": {"type": SAMPLER, "sample_count": spp},
     }
 
 
@@ -141,11 +146,25 @@ def leds_on(model: SceneModel) -> bool:
 def _lights(model: SceneModel) -> dict:
     """The probe's LEDs (spots) or lamps (points), daylight and the surroundings."""
     spec = model.spec
+    d = _leds(spec, len(model.cam_from_leds) if leds_on(model) else 0)
+    if spec.environment.daylight > 0:
+        d["daylight"] = _daylight(model)
+    if spec.environment.ambient > 0:
+        # Few paths reach the outside; a low weight keeps light samples on the LEDs.
+        d["ambient"] = {
+            "type": "constant",
+            "radiance": {"type": "rgb", "value": [spec.environment.ambient] * 3},
+            "sampling_weight": 0.05,
+        }
+    return d
+
+
+def _leds(spec: Spec, count: int) -> dict:
     leds = spec.probe.leds
     colour = {"type": "rgb", "value": [c * leds.intensity for c in leds.colour]}
     cutoff = math.degrees(leds.beam_angle / 2)
     d: dict = {}
-    for k in range(len(model.cam_from_leds) if leds_on(model) else 0):
+    for k in range(count):
         if leds.beam_angle > math.pi:  # a lamp shining all round
             d[f"led{k}"] = {"type": "point", "intensity": colour}
         else:
@@ -156,15 +175,6 @@ def _lights(model: SceneModel) -> dict:
                 "cutoff_angle": cutoff,
                 "beam_width": 0.0,
             }
-    if spec.environment.daylight > 0:
-        d["daylight"] = _daylight(model)
-    if spec.environment.ambient > 0:
-        # Few paths reach the outside; a low weight keeps light samples on the LEDs.
-        d["ambient"] = {
-            "type": "constant",
-            "radiance": {"type": "rgb", "value": [spec.environment.ambient] * 3},
-            "sampling_weight": 0.05,
-        }
     return d
 
 
@@ -354,3 +364,56 @@ def _project_inside(cam, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         elif cam.model == "OPENCV_FISHEYE":
             inside &= np.arctan2(np.hypot(x, y), z) <= cam.max_theta
     return np.stack([u, v], -1), inside
+
+
+class BoardScene:
+    """The calibration clip's scene: a matte checkerboard before the probe's camera, lit
+    by its LEDs and the workshop's light. The camera sits at the origin (world = camera
+    frame); `render(cam_from_board, seed)` moves the board."""
+
+    def __init__(self, spec: Spec, camera, texture: np.ndarray, paper: np.ndarray) -> None:
+        import mitsuba as mi
+
+        clip = spec.probe.camera.calibration_clip
+        # u along the board's x, v along its y: texture row 0 at the paper's lower y.
+        lo, hi = paper[0, :2], paper[2, :2]
+        uv = ((paper[:, :2] - lo) / (hi - lo)).astype(np.float32)
+        self.paper = paper
+        mesh = TriMesh(paper, np.array([[0, 2, 1], [0, 3, 2]]), uv=uv)
+        bsdf = {"type": "twosided", "bsdf": {"type": "diffuse", "reflectance": _bitmap(texture)}}
+        bsdf["bsdf"]["reflectance"]["wrap_mode"] = "clamp"
+        d: dict = {
+            "type": "scene",
+            "integrator": {"type": "path", "max_depth": 2},
+            "sensor": _colmap_sensor(camera, clip.spp),
+            "board": _mesh("board", mesh, bsdf),
+            **_leds(spec, spec.probe.leds.count),
+        }
+        if clip.ambient > 0:
+            d["workshop"] = {
+                "type": "constant",
+                "radiance": {"type": "rgb", "value": [clip.ambient] * 3},
+            }
+        self.spp = clip.spp
+        self.shape = (camera.height, camera.width, 3)
+        self.scene = mi.load_dict(d)
+        self.params = mi.traverse(self.scene)
+        set_pose(self.params, "sensor", np.eye(4), np.eye(4))
+        lamp = spec.probe.leds.beam_angle > math.pi
+        for k, cam_from_led in enumerate(led_poses(spec.probe)):
+            if lamp:
+                self.params[f"led{k}.position"] = mi.Point3f(*map(float, cam_from_led[:3, 3]))
+            else:
+                self.params[f"led{k}.to_world"] = mi.AffineTransform4f(
+                    cam_from_led.astype(np.float32)
+                )
+
+    def render(self, cam_from_board: np.ndarray, seed: int) -> np.ndarray:
+        """Radiance image (H, W, 3), float32, of the board at this pose."""
+        import mitsuba as mi
+
+        pts = self.paper @ cam_from_board[:3, :3].T + cam_from_board[:3, 3]
+        self.params["board.vertex_positions"] = mi.Float(pts.astype(np.float32).ravel())
+        self.params.update()
+        img = mi.render(self.scene, self.params, seed=seed, spp=self.spp)
+        return np.array(img, dtype=np.float32).reshape(self.shape)

@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from formats.board import BOARD, write_board
+from formats.board import CLIP as BOARD_CLIP
 from formats.errors import BoreBenchError
 from formats.files import write_json, write_npy, write_text
 from formats.images import read_png, write_png
@@ -29,11 +31,19 @@ from formats.names import frame_name
 from formats.versions import versions
 from formats.video import write_video
 
+from .board_clip import VIEWS, board_texture, board_views, clip_board, paper_corners
 from .calibration import CLIP, TARGET, reference_spec, target_json
 from .camera_models import pixel_rays
 from .centreline import build_centreline
 from .dataset import write_observed_static, write_truth_static
-from .imaging import AutoExposure, expose, metering_weights, to_uint8, vignetting_map
+from .imaging import (
+    AutoExposure,
+    expose,
+    highlight_factor,
+    metering_weights,
+    to_uint8,
+    vignetting_map,
+)
 from .laser import stripe_azimuths
 from .motion import check_clearance, frame_times, make_trajectory
 from .scene import SceneModel, build_scene_model
@@ -112,17 +122,23 @@ class FrameRenderer:
         factor = 1.0
         if self.cam.auto_exposure:
             factor = self.ae.update(at_unit, self.metering, 1.0 / self.cam.frame_rate)
-        linear = expose(
-            at_unit,
-            factor=factor,
-            noise=self.cam.noise,
-            full_well=self.cam.full_well,
-            read_noise=self.cam.read_noise,
-            rng=stream(spec.seed, "noise", k),
-        )
-        image = to_uint8(linear)
-        image[~self.valid] = 0
-        return image, factor
+        rng = stream(spec.seed, "noise", k)
+        return sensor_image(at_unit, factor, self.cam, self.valid, rng), factor
+
+
+def sensor_image(at_unit, factor: float, cam, valid: np.ndarray, rng) -> np.ndarray:
+    """The 8-bit frame from the signal at exposure factor 1 (noise, sRGB, image circle)."""
+    linear = expose(
+        at_unit,
+        factor=factor,
+        noise=cam.noise,
+        full_well=cam.full_well,
+        read_noise=cam.read_noise,
+        rng=rng,
+    )
+    image = to_uint8(linear)
+    image[~valid] = 0
+    return image
 
 
 def render_dataset(
@@ -187,6 +203,9 @@ def render_dataset(
     clip = partial / DATASET.observed / DATASET.calibration / CLIP / TARGET
     if laser is not None and laser.calibration is not None and not clip.exists():
         render_calibration(spec, partial)
+    board = partial / DATASET.observed / DATASET.calibration / BOARD_CLIP / BOARD
+    if spec.probe.camera.calibration_clip is not None and not board.exists():
+        render_board_clip(spec, model.camera, partial)
     write_json(
         partial / DATASET.metadata,
         {
@@ -243,3 +262,34 @@ def render_calibration(spec: Spec, root: Path) -> None:
     log.info(
         "laser calibration clip: %d frames in a %.4g mm pipe", len(times), ref.pipe.diameter * 1e3
     )
+
+
+def render_board_clip(spec: Spec, camera, root: Path) -> None:
+    """Render the checkerboard clip into root/observed/calibration/checkerboard/ (video.mp4,
+    board.json) and its views into root/truth/calibration/checkerboard/views.json."""
+    from .mitsuba_scene import BoardScene
+
+    cam = spec.probe.camera
+    clip = cam.calibration_clip
+    board = clip_board(clip)
+    views = board_views(camera, clip, stream(spec.seed, "checkerboard"))
+    scene = BoardScene(spec, camera, board_texture(board), paper_corners(board))
+    _, valid = pixel_rays(camera)
+    vignetting = vignetting_map(camera, cam.vignetting)[..., None]
+
+    def frames():
+        for k, view in enumerate(views):
+            radiance = scene.render(view, stream_seed(spec.seed, "checkerboard-render", k))
+            at_unit = radiance * (cam.shutter * cam.gain) * vignetting
+            factor = highlight_factor(at_unit, valid)
+            rng = stream(spec.seed, "checkerboard-noise", k)
+            yield sensor_image(at_unit, factor, cam, valid, rng)
+
+    out = root / DATASET.observed / DATASET.calibration / BOARD_CLIP
+    write_video(out / DATASET.video, frames(), cam.frame_rate)
+    write_board(out / BOARD, board)
+    write_json(
+        root / DATASET.truth / DATASET.calibration / BOARD_CLIP / VIEWS,
+        {"frame": "camera (OpenCV axes)", "cam_from_board": views.tolist()},
+    )
+    log.info("checkerboard clip: %d views of a %d x %d board", len(views), *clip.inner_corners)

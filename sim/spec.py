@@ -314,6 +314,55 @@ Defect = Annotated[Hole | Slot | Crack | Pit | Corrosion | Dent, Field(discrimin
 # --------------------------------------------------------------------------- probe
 
 
+class NominalError(_Model):
+    """How a datasheet or an old calibration misses the true camera (σ of normal draws,
+    seeded by the spec's seed)."""
+
+    focal: float = Field(0.0, description="Relative error of fx and fy.", ge=0, le=0.1)
+    principal_point: float = Field(
+        0.0, description="Error of cx, cy as a fraction of the width and height.", ge=0, le=0.1
+    )
+    distortion: float = Field(
+        0.0, description="Absolute error of each fisheye coefficient k1..k4.", ge=0, le=0.1
+    )
+
+
+class CalibrationClip(_Model):
+    """A checkerboard filmed through the probe's camera before the inspection (003): the
+    board at a spread of distances, tilts and places in the image, lit by the probe's LEDs
+    and the workshop's light."""
+
+    inner_corners: tuple[int, int] = Field(
+        (9, 6), description="Corners where four squares meet: columns, rows."
+    )
+    square: Length = Field(description="Side of one printed square.", gt=0)
+    frames: int = Field(40, description="Views of the board.", ge=4, le=200)
+    max_tilt: Angle = Field(
+        math.radians(45), description="Largest tilt of the board from facing the camera.", ge=0
+    )
+    fill: float = Field(
+        0.6,
+        description="The board's size as a fraction of the field of view at the nearest view.",
+        gt=0,
+        le=1,
+    )
+    ambient: Radiance = Field(
+        0.05, description="Radiance of the workshop's light around the board.", ge=0
+    )
+    spp: int = Field(32, description="Samples per pixel (edges are what calibration reads).", ge=1)
+
+    @model_validator(mode="after")
+    def _board(self) -> CalibrationClip:
+        if min(self.inner_corners) < 3 or self.inner_corners[0] == self.inner_corners[1]:
+            raise ValueError(
+                "inner_corners must be two different counts ≥ 3 (a square board's "
+                "orientation is ambiguous)"
+            )
+        if self.max_tilt >= math.radians(75):
+            raise ValueError("max_tilt must be below 75 deg (corners vanish at grazing views)")
+        return self
+
+
 class Camera(_Model):
     """The camera: a COLMAP camera model and its image formation."""
 
@@ -350,11 +399,17 @@ class Camera(_Model):
     vignetting: float = Field(
         0.35, description="Relative fall-off of brightness at the image edge (0 = off).", ge=0, lt=1
     )
-    calibration_error: float = Field(
+    calibration_error: Annotated[float, Field(ge=0, le=0.1)] | NominalError = Field(
         0.0,
-        description="Relative error of the nominal calibration written to camera.json.",
-        ge=0,
-        le=0.1,
+        description="How far the nominal camera (observed/camera.json) is from the true one "
+        "(truth/camera.json): a number e is the σ of relative focal errors, of principal-point "
+        "errors as a fraction of the image size, and 0.1 e of fisheye distortion errors; a "
+        "table gives each (see NominalError).",
+    )
+    calibration_clip: CalibrationClip | None = Field(
+        None,
+        description="Render a checkerboard calibration clip (observed/calibration/checkerboard/) "
+        "through this camera, as an inspector films one before going into the pipe.",
     )
 
     @model_validator(mode="after")
@@ -363,6 +418,11 @@ class Camera(_Model):
         if self.width % 2 or self.height % 2:
             raise ValueError("width and height must be even (H.264 4:2:0 video)")
         if self.model == "EQUIRECTANGULAR":
+            if self.calibration_clip is not None:
+                raise ValueError(
+                    "an EQUIRECTANGULAR camera takes no calibration_clip (a 360° camera's "
+                    "stitching calibration is its maker's)"
+                )
             if self.width != 2 * self.height:
                 raise ValueError("an EQUIRECTANGULAR camera must be 2:1 (width = 2 * height)")
             if self.fov is not None or self.params:

@@ -44,6 +44,7 @@ def test_layout_is_as_designed(dataset):
         "observed/camera.json",
         "observed/inspection.json",
         "truth/trajectory.tum",
+        "truth/camera.json",
         "truth/model/cameras.bin",
         "truth/model/images.bin",
         "truth/model/frames.bin",
