@@ -27,13 +27,13 @@ from pydantic import Field
 
 from formats.errors import InputError
 from formats.files import write_json
-from formats.layout import DATASET, RUN
+from formats.layout import RUN
 from formats.names import frame_names
 from formats.observed import read_camera
 
 from . import opencv_sfm as cv_sfm
 from .colmap_model import link_frames
-from .stage import Observed, Produced, StageConf, timed
+from .stage import Produced, StageConf, timed
 
 log = logging.getLogger(__name__)
 
@@ -41,7 +41,7 @@ NAME = "classic_sfm"
 INPUTS = {
     "frames": Produced(RUN.frames),
     "mask": Produced(RUN.frames_mask, optional=True),
-    "camera": Observed(DATASET.camera),
+    "camera": Produced(RUN.camera),
 }
 OUTPUTS = (f"{RUN.sfm}/model", f"{RUN.sfm}/images", RUN.sfm_record)
 

@@ -32,7 +32,7 @@ from formats.observed import read_camera
 
 from .laser_geometry import RingConf, calibrate_laser, scan_for, stripe_points_in_pipe
 from .laser_video import video_rings
-from .stage import Observed, StageConf
+from .stage import Observed, Produced, StageConf
 
 log = logging.getLogger(__name__)
 
@@ -40,7 +40,7 @@ NAME = "laser_calibrate"
 CLIP = f"{DATASET.calibration}/laser"
 INPUTS = {
     "laser": Observed(DATASET.laser),
-    "camera": Observed(DATASET.camera),
+    "camera": Produced(RUN.camera),
     "clip": Observed(CLIP, optional=True),
 }
 OUTPUTS = (RUN.laser, "laser_calibration.json")

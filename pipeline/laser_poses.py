@@ -28,7 +28,7 @@ log = logging.getLogger(__name__)
 NAME = "laser_poses"
 INPUTS = {
     "steps": Observed(DATASET.steps),
-    "camera": Observed(DATASET.camera),
+    "camera": Produced(RUN.camera),
     "rings": Produced("rings.npz"),
 }
 OUTPUTS = (RUN.sparse, "poses.json")

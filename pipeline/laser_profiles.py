@@ -21,19 +21,19 @@ from pydantic import Field
 
 from formats.files import atomic_path, write_json
 from formats.laser import read_laser
-from formats.layout import DATASET, RUN
+from formats.layout import RUN
 from formats.observed import read_camera
 
 from .laser_geometry import plane_basis, triangulate
 from .ring_fit import fit_circle, fit_ellipse
-from .stage import Observed, Produced, StageConf
+from .stage import Produced, StageConf
 
 log = logging.getLogger(__name__)
 
 NAME = "laser_profiles"
 INPUTS = {
     "rings": Produced("rings.npz"),
-    "camera": Observed(DATASET.camera),
+    "camera": Produced(RUN.camera),
     "laser": Produced(RUN.laser),
 }
 OUTPUTS = ("profiles_cam.npz", "profiles_cam.json")

@@ -33,7 +33,7 @@ log = logging.getLogger(__name__)
 NAME = "laser_rings"
 INPUTS = {
     "video": Observed(DATASET.video),
-    "camera": Observed(DATASET.camera),
+    "camera": Produced(RUN.camera),
     "inspection": Observed(DATASET.inspection),
     "laser": Produced(RUN.laser),
 }

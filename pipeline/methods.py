@@ -47,6 +47,9 @@ class Method:
 
 
 REGISTERED = (MinRegistered(0.5),)
+# Every method starts with the camera: the nominal one unless `--set
+# calibrate.source=checkerboard` calibrates it from the clip (pipeline/calibrate.py).
+CALIBRATE = Step("calibrate", "nominal")
 SCALE_AND_FIT = (Step("scale", "known-size"), Step("fit", "one-diameter"))
 
 
@@ -55,6 +58,7 @@ def panoramic(views: str, source: str) -> Method:
     return Method(
         source,
         (
+            CALIBRATE,
             Step("frames", "smooth-360"),
             Step("reproject", views),
             Step("rig_sfm", "rig-sequential-incremental", REGISTERED),
@@ -70,6 +74,7 @@ def classic(preset: str, source: str) -> Method:
     return Method(
         source,
         (
+            CALIBRATE,
             Step("frames", "videoscope"),
             Step("classic_sfm", preset, REGISTERED),
             Step("scale", "known-size-local"),
@@ -85,6 +90,7 @@ METHODS: dict[str, Method] = {
     "videoscope-unwrap": Method(
         "001: SfM-based image unwrapping and stitching (Zhang et al.)",
         (
+            CALIBRATE,
             Step("frames", "videoscope"),
             Step("sfm", "sequential-incremental", REGISTERED),
             Step("scale", "known-size-local"),
@@ -116,6 +122,7 @@ METHODS: dict[str, Method] = {
         "002: laser ring profiler stepped by a robot (Summan et al.): calibration, radial "
         "line scan, triangulation, fitted rings placed by the robot's steps, stacked",
         (
+            CALIBRATE,
             Step("laser_calibrate", "reference-pipe"),
             Step("laser_rings", "radial-scan"),
             Step("laser_profiles", "plane-fit"),
@@ -127,6 +134,7 @@ METHODS: dict[str, Method] = {
         "beyond 002: the laser rings placed by fisheye SfM, its metric scale from the rings' "
         "triangulated diameter instead of a known one",
         (
+            CALIBRATE,
             Step("laser_calibrate", "reference-pipe"),
             Step("laser_rings", "radial-scan"),
             Step("laser_profiles", "plane-fit"),
@@ -139,6 +147,7 @@ METHODS: dict[str, Method] = {
     "pycolmap-panorama": Method(
         "the peer: pycolmap.panorama (COLMAP's panorama SfM example) on the same frames",
         (
+            CALIBRATE,
             Step("frames", "smooth-360"),
             Step("peer_panorama", "overlapping-sequential-incremental", REGISTERED),
             *SCALE_AND_FIT,

@@ -39,7 +39,7 @@ log = logging.getLogger(__name__)
 NAME = "reproject"
 INPUTS = {
     "frames": Produced(RUN.frames),
-    "camera": Observed(DATASET.camera),
+    "camera": Produced(RUN.camera),
     "inspection": Observed(DATASET.inspection),
 }
 OUTPUTS = ("views.json", "views")

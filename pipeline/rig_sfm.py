@@ -22,11 +22,11 @@ from pydantic import Field
 
 from formats.errors import InputError
 from formats.files import read_json_object, write_json
-from formats.layout import DATASET, RUN
+from formats.layout import RUN
 from formats.observed import read_camera
 
 from .equirect import equirect_pixels
-from .stage import Observed, Produced, StageConf, timed
+from .stage import Produced, StageConf, timed
 
 log = logging.getLogger(__name__)
 
@@ -34,7 +34,7 @@ NAME = "sfm"
 INPUTS = {
     "views_json": Produced("views.json"),
     "views": Produced("views"),
-    "camera": Observed(DATASET.camera),
+    "camera": Produced(RUN.camera),
 }
 OUTPUTS = (f"{RUN.sfm}/model", f"{RUN.sfm}/rig_model", RUN.sfm_record)
 

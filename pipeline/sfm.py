@@ -33,7 +33,7 @@ log = logging.getLogger(__name__)
 NAME = "sfm"
 INPUTS = {
     "frames": Produced(RUN.frames),
-    "camera": Observed(DATASET.camera),
+    "camera": Produced(RUN.camera),
     "video": Observed(DATASET.video),
 }
 OUTPUTS = (f"{RUN.sfm}/model", f"{RUN.sfm}/images", RUN.sfm_record)
