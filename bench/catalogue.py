@@ -42,6 +42,10 @@ DISPLACEMENT_WINDOW = (
     "best global (s, θ) shift removed"
 )
 ALIGNED = "after the Sim(3) of the camera centres and ICP at τ"
+CAMERA_GRID = (
+    "256 samples along the longer image side; fisheyes within the largest circle about the "
+    "principal point that fits the image (below 90°)"
+)
 PROFILE_ALIGNED = "rigid motion of the poses (centres and orientations), then ICP at τ (best fit)"
 
 
@@ -389,6 +393,47 @@ METRICS: tuple[MetricInfo, ...] = (
         "lower",
         "Error of the laser apex's offset from the optical axis (cones only: a plane's apex "
         "can slide within it).",
+    ),
+    # camera calibration
+    _m(
+        "calibration.focal_error",
+        "1",
+        "lower",
+        "Relative error of the focal length of the camera the method used (camera.json: "
+        "nominal, or calibrated from the checkerboard clip), the larger of fx and fy.",
+        window="against truth/camera.json",
+    ),
+    _m(
+        "calibration.principal_point_error",
+        "px",
+        "lower",
+        "Distance of the used camera's principal point from the true one.",
+        window="against truth/camera.json",
+    ),
+    _m(
+        "calibration.max_displacement_px",
+        "px",
+        "lower",
+        "Worst pixel displacement of the used camera against the true one: a dense pixel "
+        "grid of the valid image unprojected with the true camera, projected with the used "
+        "one (the median is in params).",
+        window=CAMERA_GRID,
+    ),
+    _m(
+        "calibration.reprojection_rms_px",
+        "px",
+        "lower",
+        "RMS reprojection error of the checkerboard corners after calibration (runs that "
+        "calibrated from a clip only).",
+        window="the board's inner corners in the clip frames used",
+    ),
+    _m(
+        "calibration.nominal_max_displacement_px",
+        "px",
+        "none",
+        "The same worst displacement for the nominal camera (observed/camera.json): what "
+        "calibrating started from.",
+        window=CAMERA_GRID,
     ),
     # cost
     _m(

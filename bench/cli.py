@@ -245,6 +245,13 @@ def score(
             "the laser.json it triangulated with beside it if any."
         ),
     ] = None,
+    camera: Annotated[
+        Path | None,
+        typer.Option(
+            help="The camera.json the other tool used (COLMAP camera), scored against the "
+            "true camera; a calibration.json beside it gives its reprojection RMS."
+        ),
+    ] = None,
     given_frames: Annotated[
         int | None,
         typer.Option(
@@ -274,11 +281,11 @@ def score(
     files from any other tool (--trajectory/--cloud/--panorama); prints a table. Both go
     through the same scorer: the same content gives the same metrics."""
     _setup_logging(verbose)
-    external = any(x is not None for x in (trajectory, cloud, panorama, profiles))
+    external = any(x is not None for x in (trajectory, cloud, panorama, profiles, camera))
     try:
         if run is not None and external:
             raise typer.BadParameter(
-                "give a RUN folder or --trajectory/--cloud/--panorama/--profiles"
+                "give a RUN folder or --trajectory/--cloud/--panorama/--profiles/--camera"
             )
         if run is not None:
             _score(dataset, run, floor)
@@ -293,6 +300,7 @@ def score(
                 panorama=panorama,
                 panorama_json=panorama_json,
                 profiles=profiles,
+                camera=camera,
                 given=given_frames,
                 metric=metric_scale,
                 method=method,

@@ -100,6 +100,8 @@ class Outputs:
     panorama: Panorama | None = None
     profiles: Profiles | None = None  # a laser profiler's rings
     cost: dict[str, Any] | None = None  # a run's run.json
+    camera: dict[str, Any] | None = None  # the camera the method used (a run's camera.json)
+    calibration: dict[str, Any] | None = None  # how it was obtained (calibration.json)
 
 
 # --------------------------------------------------------------------------- pieces
@@ -247,6 +249,23 @@ def read_profiles(path: Path, laser_json: Path | None = None) -> Profiles:
     return Profiles(arrays, laser, path.name, defects)
 
 
+def read_used_camera(path: Path) -> tuple[dict[str, Any], dict[str, Any] | None]:
+    """The camera a reconstruction used (a COLMAP camera.json) and, where there is one,
+    the calibration.json beside it."""
+    from .truth import camera_dict
+
+    path = Path(path)
+    if not path.is_file():
+        raise ScoreError(f"{path}: missing (expected a COLMAP camera.json)")
+    try:
+        camera = camera_dict(path)
+        record = path.parent / RUN.calibration
+        calibration = read_json_object(record, "calibration.json") if record.is_file() else None
+    except InputError as exc:
+        raise ScoreError(str(exc)) from None
+    return camera, calibration
+
+
 def frame_times(dataset: Path, truth: Truth) -> np.ndarray:
     """The time of each video frame: the truth's own (mid-exposure) times."""
     if len(truth.times):
@@ -303,6 +322,9 @@ def load_run(dataset: Path, run: Path) -> Outputs:
     fit = run / RUN.fit
     pano = run / RUN.panorama
     profiles = run / RUN.profiles
+    camera, calibration = (
+        read_used_camera(run / RUN.camera) if (run / RUN.camera).is_file() else (None, None)
+    )
     return Outputs(
         label=str(run),
         method=record.get("method", "unknown"),
@@ -314,6 +336,8 @@ def load_run(dataset: Path, run: Path) -> Outputs:
         panorama=read_panorama(pano, run / RUN.panorama_grid) if pano.is_file() else None,
         profiles=read_profiles(profiles) if profiles.is_file() else None,
         cost=record,
+        camera=camera,
+        calibration=calibration,
     )
 
 
@@ -325,11 +349,13 @@ def load_files(
     panorama: Path | None = None,
     panorama_json: Path | None = None,
     profiles: Path | None = None,
+    camera: Path | None = None,
     given: int | None = None,
     metric: bool = False,
     method: str = "external",
 ) -> Outputs:
-    """Another tool's outputs; each file optional, at least one given. `given`: how many
+    """Another tool's outputs; each file optional, at least one given. `camera`: the
+    camera.json it used (with the calibration.json beside it, if any); `given`: how many
     frames the tool was given (default: every frame of the video); `metric`: its outputs
     are in metres."""
     given_files = {
@@ -337,11 +363,13 @@ def load_files(
         "cloud": cloud,
         "panorama": panorama,
         "profiles": profiles,
+        "camera": camera,
     }
     if all(v is None for v in given_files.values()):
         raise ScoreError(
-            f"{dataset}: nothing to score (give a trajectory, cloud, panorama or profiles)"
+            f"{dataset}: nothing to score (give a trajectory, cloud, panorama, profiles or camera)"
         )
+    used_camera, calibration = read_used_camera(camera) if camera is not None else (None, None)
     label = "external: " + ", ".join(f"{k} {v}" for k, v in given_files.items() if v is not None)
     times = frame_times(dataset, truth)
     return Outputs(
@@ -353,4 +381,6 @@ def load_files(
         surface=None if cloud is None else read_surface(cloud),
         panorama=None if panorama is None else read_panorama(panorama, panorama_json),
         profiles=None if profiles is None else read_profiles(profiles),
+        camera=used_camera,
+        calibration=calibration,
     )

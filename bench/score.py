@@ -28,6 +28,7 @@ from .geometry import (
     mesh_surface,
     signed_deviation,
 )
+from .metrics import calibration as cal_metrics
 from .metrics import panorama as pano_metrics
 from .metrics import profile
 from .metrics.surface import distance_stats, mesh_area, point_to_mesh, sample_mesh, wall_area
@@ -482,6 +483,48 @@ def deviation_metrics(truth: Truth, prof: Profiles, align: Similarity) -> list[M
     ]
 
 
+# --------------------------------------------------------------------------- camera
+
+
+def camera_metrics(
+    truth: Truth, camera: dict[str, Any], calibration: dict[str, Any] | None
+) -> list[Metric]:
+    """calibration.*: the camera the method used (its camera.json) against the one the
+    frames were rendered with; the nominal camera's worst displacement beside it."""
+    true = truth.camera
+    if true is None:
+        return []
+    source = (calibration or {}).get("source", "unknown")
+    params = {"source": source, "against": "truth/camera.json"}
+    out = []
+    focal = cal_metrics.focal_error(camera, true)
+    if focal is not None:
+        out.append(Metric("calibration.focal_error", focal, dict(params)))
+    pp = cal_metrics.principal_point_error(camera, true)
+    if pp is not None:
+        out.append(Metric("calibration.principal_point_error", pp, dict(params)))
+    try:
+        worst, how = cal_metrics.max_displacement_px(camera, true)
+    except ValueError as exc:
+        raise ScoreError(f"the method's camera.json: {exc}") from None
+    if not math.isnan(worst):
+        out.append(Metric("calibration.max_displacement_px", worst, {**params, **how}))
+    if source == "checkerboard" and "reprojection_rms_px" in calibration:
+        frames = {"frames_used": len(calibration.get("frames_used", []))}
+        rms = calibration["reprojection_rms_px"]
+        out.append(Metric("calibration.reprojection_rms_px", rms, {**params, **frames}))
+    nominal = truth.nominal_camera
+    if nominal is not None and (nominal["width"], nominal["height"]) == (
+        true["width"],
+        true["height"],
+    ):
+        worst, how = cal_metrics.max_displacement_px(nominal, true)
+        if not math.isnan(worst):
+            how["camera"] = "observed/camera.json"
+            out.append(Metric("calibration.nominal_max_displacement_px", worst, how))
+    return out
+
+
 # --------------------------------------------------------------------------- cost
 
 
@@ -541,6 +584,8 @@ def score(truth: Truth, outputs: Outputs, floor: Panorama | str | None = None) -
         metrics.append(Metric("surface.panorama_mesh_ratio", ratio))
     if outputs.profiles is not None:
         metrics += profile_metrics(truth, outputs.profiles, outputs.trajectory)
+    if outputs.camera is not None:
+        metrics += camera_metrics(truth, outputs.camera, outputs.calibration)
     if outputs.cost is not None:
         metrics += cost_metrics(outputs.cost)
     return scored

@@ -17,6 +17,7 @@ from formats.images import read_png
 from formats.laser import read_laser
 from formats.layout import DATASET
 from formats.names import frame_name
+from formats.observed import camera_from_json
 from formats.tum import read_tum
 
 
@@ -35,6 +36,8 @@ class Truth:
     tolerance_m: float | None = None  # the scene spec's `tolerance`
     laser: Any | None = None  # formats.laser.Laser the renderer used, where the probe has one
     ovality: float = 0.0  # the scene's (Dmax - Dmin) / D of round sections
+    camera: dict | None = None  # the camera the frames were rendered with (COLMAP dict)
+    nominal_camera: dict | None = None  # observed/camera.json, to show what calibrating did
     _tree: object = field(default=None, repr=False, compare=False)
 
     @property
@@ -128,6 +131,9 @@ def load_truth(dataset: Path) -> Truth:
         centreline = read_centreline(root / DATASET.centreline)
         atlas = read_grid(root / DATASET.atlas_grid, "the atlas pixel mapping")[1]
         laser = read_laser(root / DATASET.laser) if (root / DATASET.laser).is_file() else None
+        camera = true_camera(root)
+        nominal = Path(dataset) / DATASET.observed / DATASET.camera
+        nominal_camera = camera_dict(nominal) if nominal.is_file() else None
     except InputError as exc:
         raise ScoreError(str(exc)) from None
     return Truth(
@@ -140,7 +146,37 @@ def load_truth(dataset: Path) -> Truth:
         _length(spec.get("tolerance"), meta),
         laser,
         float((spec.get("pipe") or {}).get("ovality", 0.0)),
+        camera,
+        nominal_camera,
     )
+
+
+def camera_dict(path: Path) -> dict:
+    """A camera.json as {model, width, height, params}, checked to be a COLMAP camera."""
+    data = read_json_object(path, "a COLMAP camera {model, width, height, params}")
+    camera_from_json(data, str(path))
+    return {k: data[k] for k in ("model", "width", "height", "params")}
+
+
+def true_camera(root: Path) -> dict | None:
+    """truth/camera.json; for datasets made before it was written, the camera of the
+    truth's COLMAP model; None where neither is there."""
+    if (root / DATASET.camera).is_file():
+        return camera_dict(root / DATASET.camera)
+    if not (root / DATASET.model).is_dir():
+        return None
+    from pipeline.colmap_model import read_model
+
+    cameras = list(read_model(root / DATASET.model).cameras.values())
+    if not cameras:
+        return None
+    cam = cameras[0]
+    return {
+        "model": cam.model.name,
+        "width": int(cam.width),
+        "height": int(cam.height),
+        "params": [float(p) for p in cam.params],
+    }
 
 
 def _length(value, source: Path) -> float | None:

@@ -122,11 +122,12 @@ def max_displacement_px(
     max_theta: float | None = None,
     samples: int = GRID_SAMPLES,
 ) -> tuple[float, dict[str, Any]]:
-    """The worst displacement over the valid image (pixels; inf where `found` cannot
-    project a ray the true camera sees), and its parameters (median included)."""
+    """The worst displacement over the valid image (pixels; NaN where nothing of the
+    image can be sampled) and its parameters: the median, and how many rays the true
+    camera sees that `found` cannot project at all (`unprojectable`, left out of both)."""
     d, params = displacement(found, true, max_theta, samples)
+    d = d[np.isfinite(d)]
     if not len(d):
         return math.nan, params
-    finite = d[np.isfinite(d)]
-    params["median_px"] = float(np.median(finite)) if len(finite) else math.inf
-    return (float(d.max()) if len(finite) == len(d) else math.inf), params
+    params["median_px"] = float(np.median(d))
+    return float(d.max()), params

@@ -62,6 +62,13 @@ def test_run_renders_reconstructs_and_scores(tiny_run):
     assert metrics["trajectory.ate_rmse_sim3"]["value"] < 0.002  # 2 mm in a 20 mm pipe
     assert metrics["surface.panorama_coverage"]["value"] > 0.5
     assert metrics["fit.diameter_error"]["value"] < 0.05
+    # The method ran with the nominal camera (calibrate.source=nominal): its camera is
+    # observed/camera.json, scored against truth/camera.json (or truth/model's camera).
+    assert metrics["calibration.max_displacement_px"]["params"]["source"] == "nominal"
+    assert metrics["calibration.max_displacement_px"]["value"] == pytest.approx(
+        metrics["calibration.nominal_max_displacement_px"]["value"]
+    )
+    assert "calibration.reprojection_rms_px" not in metrics
     assert "trajectory.ate_rmse_sim3" in result.stdout and "mm" in result.stdout
 
 
@@ -153,8 +160,8 @@ def test_bad_observed_input_is_one_line(tiny_run, tmp_path, break_it, message):
 
 
 def test_a_run_and_its_outputs_as_files_get_the_same_scores(tiny_run, tmp_path):
-    """One scorer: the run's trajectory (its COLMAP model, then as TUM), mesh and panorama
-    scored as another tool's files give the run's own metrics."""
+    """One scorer: the run's trajectory (its COLMAP model, then as TUM), mesh, panorama and
+    camera scored as another tool's files give the run's own metrics."""
     import numpy as np
 
     from formats.tum import write_tum
@@ -167,6 +174,7 @@ def test_a_run_and_its_outputs_as_files_get_the_same_scores(tiny_run, tmp_path):
     own_params = {m["name"]: m["params"] for m in own_metrics}
     given = json.loads((run / "sfm.json").read_text())["frames"]
     files = ["--cloud", str(run / "mesh.ply"), "--panorama", str(run / "panorama.png")]
+    files += ["--camera", str(run / "camera.json")]
     files += ["--given-frames", str(given), "--metric-scale"]
     poses = poses_by_name(read_model(run / "sparse"))
     rate = json.loads((dataset / "observed" / "inspection.json").read_text())["frame_rate_hz"]
