@@ -82,6 +82,7 @@ def test_run_again_resumes_every_stage(tiny_run, tmp_path):
     after = json.loads((run / "run.json").read_text())
     # Skipped (same conf, same inputs), keeping the time it took when it ran.
     assert set(after["resumed_stages"]) == {
+        "calibrate",
         "frames",
         "sfm",
         "scale",
