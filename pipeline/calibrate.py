@@ -12,7 +12,12 @@ COLMAP model from them:
   tangential terms and no skew (OpenCV's pinhole has none);
 - OPENCV_FISHEYE (fx, fy, cx, cy, k1..k4): cv2.fisheye.calibrate from the nominal camera
   as the intrinsic guess, extrinsics recomputed, no skew; a frame that makes the problem
-  ill-conditioned (CALIB_CHECK_COND) is dropped and named in calibration.json;
+  ill-conditioned (CALIB_CHECK_COND) is dropped and named in calibration.json. How many
+  of k1..k4 are free (the rest zero) is conf `distortion_terms`; `auto` (the default)
+  cross-validates 0..4 free terms over folds of the views and keeps the fewest within 5 %
+  of the best held-out RMS. Boards rarely reach a fisheye's rim, and free terms the
+  corners do not pin bend the model there (30 px at the rim of an 85° circle seen to 50°
+  in the tests; 1.96 px on copper-15mm's clip);
 - EQUIRECTANGULAR: refused (a 360° camera is not calibrated from one board).
 
 Either way it writes `camera.json` (same model and size as the nominal one; the one every
@@ -24,11 +29,12 @@ pixel.
 
 Corner detector (conf `detector`): `sb-subpix` (the default: cv2.findChessboardCornersSB
 with its accuracy flag, then cv2.cornerSubPix), `sb` (findChessboardCornersSB alone) or
-`classic` (cv2.findChessboardCorners + cornerSubPix). On the H.264 clip of a
-homography-warped board in tests/pipeline/test_calibrate.py, `sb` alone left 0.10–0.18 px
-RMS corner errors and 0.16 px reprojection RMS (worst displacement 0.89 px); with
-cornerSubPix after either detector, 0.04–0.07 px and 0.053 px (worst 0.11 px).
-`sb-subpix` keeps the SB detector's robustness with cornerSubPix's accuracy.
+`classic` (cv2.findChessboardCorners + cornerSubPix). The SB detector is tried without
+CALIB_CB_NORMALIZE_IMAGE first: equalising a small lit board on a dark background loses
+it. On the H.264 clip of a homography-warped board in tests/pipeline/test_calibrate.py,
+`sb` alone gave 0.071 px reprojection RMS and a worst displacement of 0.82 px,
+`sb-subpix` 0.053 px and 0.11 px; on copper-15mm's rendered clip 0.065 / 0.30 px against
+0.092 / 0.16 px (docs/results-003.md).
 """
 
 from __future__ import annotations
@@ -69,13 +75,18 @@ class Conf(StageConf):
     """source: the nominal camera as given, or calibrated from the checkerboard clip;
     stride: every stride-th clip frame is searched for the board; detector: `sb`
     (findChessboardCornersSB, accuracy flag) or `classic` (findChessboardCorners +
-    cornerSubPix); min_frames: fewest frames with the board to calibrate from."""
+    cornerSubPix); min_frames: fewest frames with the board to calibrate from;
+    distortion_terms: how many of a fisheye's k1..k4 are free (the rest zero), or `auto`
+    (the fewest whose cross-validated RMS over `folds` folds of views is within
+    SELECT_SLACK of the best)."""
 
     source: Literal["nominal", "checkerboard"] = "nominal"
     stride: int = Field(1, ge=1)
     detector: Literal["sb", "sb-subpix", "classic"] = DETECTOR
     min_frames: int = Field(8, ge=3)
     max_iterations: int = Field(100, ge=1)
+    distortion_terms: Literal["auto", 0, 1, 2, 3, 4] = "auto"
+    folds: int = Field(5, ge=2)
 
 
 confs = {"nominal": Conf(), "checkerboard": Conf(source="checkerboard")}
@@ -108,8 +119,14 @@ def find_corners(gray: np.ndarray, board: Board, detector: str = DETECTOR) -> np
 
     size = (board.columns, board.rows)
     if detector in ("sb", "sb-subpix"):
-        flags = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_ACCURACY
-        found, corners = cv2.findChessboardCornersSB(gray, size, flags=flags)
+        # Not CALIB_CB_NORMALIZE_IMAGE first: its histogram equalisation of a small lit
+        # board on a black background (a probe's LEDs in a dark room) loses the board.
+        found, corners = False, None
+        for extra in (cv2.CALIB_CB_EXHAUSTIVE, cv2.CALIB_CB_NORMALIZE_IMAGE):
+            flags = cv2.CALIB_CB_ACCURACY | extra
+            found, corners = cv2.findChessboardCornersSB(gray, size, flags=flags)
+            if found:
+                break
     elif detector == "classic":
         flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
         found, corners = cv2.findChessboardCorners(gray, size, flags=flags)
@@ -134,6 +151,8 @@ class Calibration:
     per_frame_rms_px: list[float]  # one per view used, in the order given
     used: list[int]  # indices into the views given
     dropped: list[dict] = field(default_factory=list)  # {"view", "reason"}
+    terms: int | None = None  # a fisheye's free distortion terms
+    held_out_rms_px: dict[int, float] | None = None  # by free terms, where selected
 
 
 def _rms(residuals: list[np.ndarray]) -> tuple[float, list[float]]:
@@ -184,20 +203,16 @@ def calibrate_pinhole(
 
 
 ILL_CONDITIONED = re.compile(r"input array (\d+)")
+FIX_TERMS = ("CALIB_FIX_K1", "CALIB_FIX_K2", "CALIB_FIX_K3", "CALIB_FIX_K4")
+# `auto` keeps the fewest free terms whose held-out RMS is within 5 % (and 0.005 px) of
+# the best: more terms fit the corners' part of the image as well but bend the model
+# where no corner was seen (all four free left 1.96 px at the rim of copper-15mm's clip,
+# two 0.2 px; docs/results-003.md).
+SELECT_SLACK = (1.05, 0.005)
 
 
-def calibrate_fisheye(
-    object_points: np.ndarray,
-    views: list[np.ndarray],
-    size: tuple[int, int],
-    guess: list[float],
-    iterations: int = 100,
-    min_views: int = 3,
-) -> Calibration:
-    """OPENCV_FISHEYE (fx, fy, cx, cy, k1..k4) from board views: cv2.fisheye.calibrate
-    from `guess`, extrinsics recomputed, no skew. A view that makes the problem
-    ill-conditioned (CALIB_CHECK_COND names it) is dropped and the rest calibrated
-    again; fewer than `min_views` left is RunFailed."""
+def _fisheye_fit(obj, views, keep, size, guess, terms, iterations):
+    """One cv2.fisheye.calibrate of the views `keep`, k_{terms+1}..k4 fixed at zero."""
     import cv2
 
     fx, fy, cx, cy, *k = guess
@@ -207,6 +222,57 @@ def calibrate_fisheye(
         | cv2.fisheye.CALIB_FIX_SKEW
         | cv2.fisheye.CALIB_CHECK_COND
     )
+    for name in FIX_TERMS[terms:]:
+        flags |= getattr(cv2.fisheye, name)
+    K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], np.float64)
+    D = np.array([*k[:terms], *[0.0] * (4 - terms)], np.float64).reshape(4, 1)
+    return cv2.fisheye.calibrate(
+        [obj] * len(keep),
+        [views[i].reshape(1, -1, 2).astype(np.float64) for i in keep],
+        size,
+        K,
+        D,
+        flags=flags,
+        criteria=_criteria(iterations),
+    )
+
+
+def fisheye_view_residuals(obj: np.ndarray, view: np.ndarray, K, D) -> np.ndarray:
+    """A view's corner residuals (N, 2) under fixed intrinsics, its pose found anew
+    (undistorted to the normalised plane, PnP, refined in pixels)."""
+    import cv2
+
+    flat = obj.reshape(-1, 3)
+    norm = cv2.fisheye.undistortPoints(view.reshape(-1, 1, 2).astype(np.float64), K, D)
+    _, rvec, tvec = cv2.solvePnP(flat, norm, np.eye(3), None, flags=cv2.SOLVEPNP_ITERATIVE)
+    best = None
+    for _ in range(10):  # Gauss-Newton in pixels; fisheye.projectPoints gives the Jacobian
+        uv, jac = cv2.fisheye.projectPoints(obj.reshape(1, -1, 3), rvec, tvec, K, D)
+        res = uv.reshape(-1, 2) - view
+        best = res
+        J = jac[:, 8:14]  # columns: f (2), c (2), k (4), rvec (3), tvec (3), skew
+        step = np.linalg.lstsq(J, -res.reshape(-1), rcond=None)[0]
+        rvec, tvec = rvec + step[:3, None], tvec + step[3:, None]
+        if np.abs(step).max() < 1e-10:
+            break
+    return best
+
+
+def calibrate_fisheye(
+    object_points: np.ndarray,
+    views: list[np.ndarray],
+    size: tuple[int, int],
+    guess: list[float],
+    iterations: int = 100,
+    min_views: int = 3,
+    terms: int = 4,
+) -> Calibration:
+    """OPENCV_FISHEYE (fx, fy, cx, cy, k1..k4) from board views: cv2.fisheye.calibrate
+    from `guess`, extrinsics recomputed, no skew, k1..k_terms free and the rest zero. A
+    view that makes the problem ill-conditioned (CALIB_CHECK_COND names it) is dropped
+    and the rest calibrated again; fewer than `min_views` left is RunFailed."""
+    import cv2
+
     obj = object_points.reshape(1, -1, 3).astype(np.float64)
     keep = list(range(len(views)))
     dropped: list[dict] = []
@@ -216,18 +282,8 @@ def calibrate_fisheye(
                 f"fisheye calibration: {len(keep)} views left after dropping "
                 f"{len(dropped)} ill-conditioned ones (needs {min_views})"
             )
-        K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], np.float64)
-        D = np.array(k, np.float64).reshape(4, 1)
         try:
-            _, K, D, rvecs, tvecs = cv2.fisheye.calibrate(
-                [obj] * len(keep),
-                [views[i].reshape(1, -1, 2).astype(np.float64) for i in keep],
-                size,
-                K,
-                D,
-                flags=flags,
-                criteria=_criteria(iterations),
-            )
+            _, K, D, rvecs, tvecs = _fisheye_fit(obj, views, keep, size, guess, terms, iterations)
         except cv2.error as exc:
             m = ILL_CONDITIONED.search(str(exc))
             if m is None or int(m.group(1)) >= len(keep):
@@ -243,7 +299,57 @@ def calibrate_fisheye(
     rms, per = _rms(residuals)
     params = [float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2])]
     params += [float(x) for x in D.ravel()]
-    return Calibration(params, rms, per, keep, dropped)
+    return Calibration(params, rms, per, keep, dropped, terms=terms)
+
+
+def held_out_rms(
+    object_points: np.ndarray,
+    views: list[np.ndarray],
+    size: tuple[int, int],
+    guess: list[float],
+    terms: int,
+    folds: int = 5,
+    iterations: int = 100,
+) -> float:
+    """Cross-validated corner RMS (px) of a fisheye fit with `terms` free k's: views
+    dealt round-robin into `folds`, each fold scored by the fit of the others."""
+    obj = object_points.reshape(1, -1, 3).astype(np.float64)
+    residuals = []
+    for f in range(folds):
+        held = list(range(f, len(views), folds))
+        train = [views[i] for i in range(len(views)) if i % folds != f]
+        cal = calibrate_fisheye(object_points, train, size, guess, iterations, 3, terms)
+        fx, fy, cx, cy, *k = cal.params
+        K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], np.float64)
+        D = np.array(k, np.float64).reshape(4, 1)
+        residuals += [fisheye_view_residuals(obj, views[i], K, D) for i in held]
+    return _rms(residuals)[0]
+
+
+def select_fisheye_terms(
+    object_points: np.ndarray,
+    views: list[np.ndarray],
+    size: tuple[int, int],
+    guess: list[float],
+    folds: int = 5,
+    iterations: int = 100,
+) -> tuple[int, dict[int, float]]:
+    """The fewest free k's whose held-out RMS is within SELECT_SLACK of the best, and the
+    held-out RMS (px) of each count tried (0..4)."""
+    scores = {}
+    for terms in range(5):
+        try:
+            scores[terms] = held_out_rms(
+                object_points, views, size, guess, terms, folds, iterations
+            )
+        except RunFailed as exc:
+            log.info("calibrate: %d distortion terms: %s", terms, exc)
+    if not scores:
+        raise RunFailed("fisheye calibration failed with every count of distortion terms")
+    best = min(scores.values())
+    ratio, slack = SELECT_SLACK
+    chosen = min(t for t, rms in scores.items() if rms <= max(best * ratio, best + slack))
+    return chosen, scores
 
 
 def calibrate_camera(
@@ -254,12 +360,24 @@ def calibrate_camera(
     guess: list[float],
     iterations: int = 100,
     min_views: int = 3,
+    terms: int | str = "auto",
+    folds: int = 5,
 ) -> Calibration:
-    """The intrinsics of a COLMAP `model` from board views (see the module doc)."""
+    """The intrinsics of a COLMAP `model` from board views (see the module doc); `terms`:
+    a fisheye's free distortion terms, or `auto` (select_fisheye_terms)."""
     if model == "PINHOLE":
         return calibrate_pinhole(object_points, views, size, guess, iterations)
     if model == "OPENCV_FISHEYE":
-        return calibrate_fisheye(object_points, views, size, guess, iterations, min_views)
+        scores = None
+        if terms == "auto":
+            terms, scores = select_fisheye_terms(
+                object_points, views, size, guess, min(folds, len(views)), iterations
+            )
+        cal = calibrate_fisheye(
+            object_points, views, size, guess, iterations, min_views, int(terms)
+        )
+        cal.held_out_rms_px = scores
+        return cal
     raise InputError(
         f"calibrate: a {model} camera cannot be calibrated from a checkerboard "
         f"(models: {', '.join(MODELS)}); use calibrate.source=nominal"
@@ -321,6 +439,8 @@ def from_checkerboard(conf: Conf, nominal: dict, camera_json: Path, clip: Path |
         [float(p) for p in nominal["params"]],
         conf.max_iterations,
         conf.min_frames,
+        conf.distortion_terms,
+        conf.folds,
     )
     camera = {"model": model, "width": size[0], "height": size[1], "params": cal.params}
     record = {
@@ -337,6 +457,12 @@ def from_checkerboard(conf: Conf, nominal: dict, camera_json: Path, clip: Path |
         "per_frame_rms_px": {
             str(frames[i]): rms for i, rms in zip(cal.used, cal.per_frame_rms_px, strict=True)
         },
+        "distortion_terms": cal.terms,
+        "held_out_rms_px": (
+            None
+            if cal.held_out_rms_px is None
+            else {str(t): rms for t, rms in cal.held_out_rms_px.items()}
+        ),
         "board": board.to_json(),
         "clip": str(clip),
     }

@@ -110,6 +110,27 @@ def test_synthetic_corners_give_back_the_camera(cam, max_theta):
     assert len(cal.per_frame_rms_px) == len(cal.used) == len(views) - len(cal.dropped)
 
 
+def test_auto_distortion_terms_do_not_bend_the_rim_the_board_never_reached():
+    """An equidistant fisheye (no distortion) seen by boards within 50° of its 85° image
+    circle: all four k's free fit the corners as well but bend the model beyond them;
+    `auto` keeps fewer terms (held-out RMS within SELECT_SLACK) and a smaller worst
+    displacement over the whole image circle."""
+    cam = {**FISH, "params": [F, F, 240.0, 240.0, 0.0, 0.0, 0.0, 0.0]}
+    views = synthetic_views(cam, n=30, seed=3, noise=0.1, max_theta=math.radians(50))
+    args = (BOARD.object_points(), views, (480, 480), guess_of(cam))
+    auto = calibrate.calibrate_camera("OPENCV_FISHEYE", *args)
+    free = calibrate.calibrate_camera("OPENCV_FISHEYE", *args, terms=4)
+    worst = {
+        name: max_displacement_px({**cam, "params": cal.params}, cam)[0]
+        for name, cal in (("auto", auto), ("four", free))
+    }
+    print(f"auto: {auto.terms} terms, held out {auto.held_out_rms_px}, worst {worst}")
+    assert set(auto.held_out_rms_px) == {0, 1, 2, 3, 4} and auto.terms < 4
+    assert auto.params[4 + auto.terms :] == [0.0] * (4 - auto.terms)
+    assert auto.held_out_rms_px[auto.terms] <= 1.05 * min(auto.held_out_rms_px.values()) + 0.005
+    assert worst["auto"] < worst["four"] and worst["auto"] <= 0.3
+
+
 def test_an_equirectangular_camera_is_refused_in_one_line():
     with pytest.raises(InputError, match="EQUIRECTANGULAR camera cannot be calibrated"):
         calibrate.calibrate_camera("EQUIRECTANGULAR", BOARD.object_points(), [], (64, 32), [])
@@ -225,15 +246,19 @@ def test_a_clip_of_a_warped_board_gives_back_the_camera(clip_dataset, tmp_path, 
 
 
 def test_the_default_detector_beats_the_sb_detector_alone(clip_dataset, tmp_path):
-    """findChessboardCornersSB's accuracy flag alone left 0.10–0.18 px RMS corner errors on
-    these frames; cornerSubPix after it (the default) 0.04–0.07 px, as after
-    findChessboardCorners (docs/calibration.md)."""
-    rms = {}
+    """cornerSubPix after findChessboardCornersSB (the default) against the SB detector
+    alone on these frames: lower reprojection RMS and a smaller worst displacement
+    against the true camera (numbers in docs/results-003.md)."""
+    rms, worst = {}, {}
     for detector in ("sb", calibrate.DETECTOR):
-        run_stage(clip_dataset, tmp_path / detector, detector=detector)
+        path = run_stage(clip_dataset, tmp_path / detector, detector=detector)
+        found = json.loads(path.read_text())
         record = json.loads((tmp_path / detector / RUN.calibration).read_text())
         rms[detector] = record["reprojection_rms_px"]
-    assert rms[calibrate.DETECTOR] < 0.5 * rms["sb"]
+        worst[detector] = max_displacement_px(found, CLIP_CAM)[0]
+    print(f"rms {rms}, worst {worst}")
+    assert rms[calibrate.DETECTOR] < 0.9 * rms["sb"]
+    assert worst[calibrate.DETECTOR] < worst["sb"]
 
 
 def test_the_nominal_preset_copies_the_camera(clip_dataset, tmp_path):
