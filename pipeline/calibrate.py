@@ -4,7 +4,8 @@ checkerboard clip (issue 12).
 The nominal camera (`observed/camera.json`, a datasheet or an old calibration) may be off
 the true one. An inspector films a printed checkerboard before going into the pipe; the
 clip is `observed/calibration/checkerboard/` (`video.mp4` and `board.json`,
-formats.board). With `source = "checkerboard"` this stage finds the board's inner
+formats.board). With `source = "checkerboard"` (or `auto`, the default, where the
+dataset has the clip) this stage finds the board's inner
 corners in every `stride`-th frame and calibrates the intrinsics of the nominal camera's
 COLMAP model from them:
 
@@ -72,7 +73,8 @@ DETECTOR = "sb-subpix"
 
 
 class Conf(StageConf):
-    """source: the nominal camera as given, or calibrated from the checkerboard clip;
+    """source: the nominal camera as given, calibrated from the checkerboard clip, or
+    `auto` (the clip where the dataset has one, else the nominal camera);
     stride: every stride-th clip frame is searched for the board; detector: `sb`
     (findChessboardCornersSB, accuracy flag) or `classic` (findChessboardCorners +
     cornerSubPix); min_frames: fewest frames with the board to calibrate from;
@@ -80,7 +82,7 @@ class Conf(StageConf):
     (the fewest whose cross-validated RMS over `folds` folds of views is within
     SELECT_SLACK of the best)."""
 
-    source: Literal["nominal", "checkerboard"] = "nominal"
+    source: Literal["auto", "nominal", "checkerboard"] = "auto"
     stride: int = Field(1, ge=1)
     detector: Literal["sb", "sb-subpix", "classic"] = DETECTOR
     min_frames: int = Field(8, ge=3)
@@ -89,7 +91,11 @@ class Conf(StageConf):
     folds: int = Field(5, ge=2)
 
 
-confs = {"nominal": Conf(), "checkerboard": Conf(source="checkerboard")}
+confs = {
+    "auto": Conf(),
+    "nominal": Conf(source="nominal"),
+    "checkerboard": Conf(source="checkerboard"),
+}
 
 
 # --------------------------------------------------------------------------- detection
@@ -475,7 +481,11 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     nominal = read_json_object(camera_json, "a COLMAP camera {model, width, height, params}")
     camera_from_json(nominal, str(camera_json))
     nominal = {k: nominal[k] for k in ("model", "width", "height", "params")}
-    if conf.source == "nominal":
+    source = conf.source
+    if source == "auto":
+        # An inspector who filmed a board calibrates from it (a 360° camera takes none).
+        source = "checkerboard" if inputs.get("clip") is not None else "nominal"
+    if source == "nominal":
         camera = nominal
         record = {"source": "nominal", "model": nominal["model"]}
     else:

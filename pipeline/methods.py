@@ -47,9 +47,10 @@ class Method:
 
 
 REGISTERED = (MinRegistered(0.5),)
-# Every method starts with the camera: the nominal one unless `--set
-# calibrate.source=checkerboard` calibrates it from the clip (pipeline/calibrate.py).
-CALIBRATE = Step("calibrate", "nominal")
+# Every method starts with the camera: calibrated from the checkerboard clip where the
+# dataset has one, else the nominal one; `--set calibrate.source=nominal|checkerboard`
+# forces either (pipeline/calibrate.py).
+CALIBRATE = Step("calibrate", "auto")
 SCALE_AND_FIT = (Step("scale", "known-size"), Step("fit", "one-diameter"))
 
 

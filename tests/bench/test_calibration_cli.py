@@ -1,7 +1,7 @@
 """Calibration end to end through the real CLI: `tiny` with a datasheet error on its
-camera and a rendered checkerboard clip; `reconstruct --set calibrate.source=checkerboard`
-calibrates from the clip, every later stage uses that camera, and `score` measures the
-calibration against truth/camera.json beside the nominal camera's error."""
+camera and a rendered checkerboard clip; `reconstruct` (calibrate.source=auto, the
+default) calibrates from the clip, every later stage uses that camera, and `score`
+measures the calibration against truth/camera.json beside the nominal camera's error."""
 
 from __future__ import annotations
 
@@ -33,7 +33,7 @@ def calibrated(tmp_path_factory):
     dataset, run = root / "dataset", root / "run"
     for args in (
         ("render", str(scene), "-o", str(dataset), "--spp", "4"),
-        ("reconstruct", str(dataset), "-o", str(run), "--set", "calibrate.source=checkerboard"),
+        ("reconstruct", str(dataset), "-o", str(run)),
         ("score", str(dataset), str(run)),
     ):
         result = borebench(*args)

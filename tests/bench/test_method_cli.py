@@ -62,8 +62,8 @@ def test_run_renders_reconstructs_and_scores(tiny_run):
     assert metrics["trajectory.ate_rmse_sim3"]["value"] < 0.002  # 2 mm in a 20 mm pipe
     assert metrics["surface.panorama_coverage"]["value"] > 0.5
     assert metrics["fit.diameter_error"]["value"] < 0.05
-    # The method ran with the nominal camera (calibrate.source=nominal): its camera is
-    # observed/camera.json, scored against truth/camera.json (or truth/model's camera).
+    # tiny has no clip, so the method ran with the nominal camera (calibrate.source=auto):
+    # its camera is observed/camera.json, scored against truth/camera.json.
     assert metrics["calibration.max_displacement_px"]["params"]["source"] == "nominal"
     assert metrics["calibration.max_displacement_px"]["value"] == pytest.approx(
         metrics["calibration.nominal_max_displacement_px"]["value"]

@@ -272,6 +272,20 @@ def test_the_nominal_preset_copies_the_camera(clip_dataset, tmp_path):
     assert json.loads((out / RUN.calibration).read_text())["source"] == "nominal"
 
 
+def test_auto_calibrates_where_there_is_a_clip_and_keeps_the_nominal_camera_where_not(
+    clip_dataset, tmp_path
+):
+    auto = calibrate.confs["auto"]
+    for clip, source in ((clip_dataset / calibrate.CLIP_DIR, "checkerboard"), (None, "nominal")):
+        out = tmp_path / source
+        out.mkdir()
+        calibrate.main(auto, {"nominal": clip_dataset / DATASET.camera, "clip": clip}, out)
+        assert json.loads((out / RUN.calibration).read_text())["source"] == source
+    nominal = json.loads((clip_dataset / DATASET.camera).read_text())
+    assert json.loads((tmp_path / "nominal" / RUN.camera).read_text()) == nominal
+    assert json.loads((tmp_path / "checkerboard" / RUN.camera).read_text()) != nominal
+
+
 def test_too_few_frames_is_one_line_with_the_count(clip_dataset, tmp_path):
     with pytest.raises(InputError) as err:
         run_stage(clip_dataset, tmp_path / "run", stride=4, min_frames=8)
