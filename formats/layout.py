@@ -41,6 +41,8 @@ class RunLayout:
     frames: str = "frames"
     frames_record: str = "frames.json"
     frames_mask: str = "frames_mask.png"
+    stabilised: str = "stabilised"  # the frames after stabilisation (or linked, when off)
+    stabilisation: str = "stabilisation.json"  # each frame's warp, original -> stabilised
     sfm: str = "sfm"
     sfm_record: str = "sfm.json"
     sparse: str = "sparse"  # the final COLMAP model, metres where the method scales

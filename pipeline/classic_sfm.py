@@ -26,13 +26,14 @@ import pycolmap
 from pydantic import Field
 
 from formats.errors import InputError
-from formats.files import write_json
+from formats.files import read_json_object, write_json
 from formats.layout import RUN
 from formats.names import frame_names
 from formats.observed import read_camera
 
 from . import opencv_sfm as cv_sfm
 from .colmap_model import link_frames
+from .stabilisation import apply_warp
 from .stage import Produced, StageConf, timed
 
 log = logging.getLogger(__name__)
@@ -42,6 +43,8 @@ INPUTS = {
     "frames": Produced(RUN.frames),
     "mask": Produced(RUN.frames_mask, optional=True),
     "camera": Produced(RUN.camera),
+    "stabilised": Produced(RUN.stabilised, optional=True),
+    "stabilisation": Produced(RUN.stabilisation, optional=True),
 }
 OUTPUTS = (f"{RUN.sfm}/model", f"{RUN.sfm}/images", RUN.sfm_record)
 
@@ -55,7 +58,10 @@ class Conf(StageConf):
     at the same ratio (`opencv_sfm.guided_matches`; None: off, 003's matching as it was) —
     on Temple's sparse ring it is what gives enough three-view tracks to link every view;
     pose_guided_deg / pose_guided_px: matching again under the estimated poses before the
-    final adjustment (see `opencv_sfm.SfmOptions`).
+    final adjustment (see `opencv_sfm.SfmOptions`); stabilised_warps: where the
+    stabilise stage warped the frames, `undo` maps the keypoints found in the warped
+    frames back to the original ones (the model belongs to the camera of camera.json),
+    `ignore` takes the warped frames as camera images (003 with VidStab's output).
     The rest: see `opencv_sfm.SfmOptions`."""
 
     max_features: int = Field(8000, ge=64)
@@ -81,6 +87,7 @@ class Conf(StageConf):
     relative_fallback: bool = True
     min_scale_points: int = Field(3, ge=2)
     fisheye_fov_deg: float = Field(120.0, gt=10, lt=170)
+    stabilised_warps: Literal["undo", "ignore"] = "undo"
 
     def options(self) -> cv_sfm.SfmOptions:
         keys = cv_sfm.SfmOptions.__dataclass_fields__
@@ -131,6 +138,11 @@ class PinholeView:
         interp = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
         return cv2.remap(image, *self.maps, interp, borderMode=cv2.BORDER_CONSTANT)
 
+    def to_view_pixels(self, uv: np.ndarray) -> np.ndarray:
+        """COLMAP pixels of the original camera → pixels of the pinhole view."""
+        norm = np.asarray(self.camera.cam_from_img(np.asarray(uv, float)), float)[:, :2]
+        return norm * self.K[[0, 1], [0, 1]] + self.K[:2, 2]
+
     def to_camera_pixels(self, xy: np.ndarray) -> np.ndarray:
         """Pixels of the pinhole view → COLMAP pixels of the original camera (pycolmap
         projects, being the reference)."""
@@ -177,6 +189,16 @@ def build_model(
     return rec
 
 
+def read_warps(path: Path | None) -> dict[str, np.ndarray] | None:
+    """Each frame's stabilising warp (stabilise stage), None where none was applied."""
+    if path is None:
+        return None
+    record = read_json_object(path, "the stabilise stage's record {enabled, warps}")
+    if not record.get("enabled"):
+        return None
+    return {name: np.asarray(w, float) for name, w in record["warps"].items()}
+
+
 def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     """Reconstruct the frames; the model (no scale) goes to `sfm/model`."""
     out_dir = Path(out_dir)
@@ -185,19 +207,28 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     work = out_dir / RUN.sfm
     shutil.rmtree(work, ignore_errors=True)
     images = work / "images"
-    link_frames(inputs["frames"], images)
+    warps = read_warps(inputs.get("stabilisation"))
+    detect_in = Path(inputs["frames"])
+    if warps is not None:
+        detect_in = Path(inputs["stabilised"])
+    # The model's images: the original frames where the warps are undone, else what SfM saw.
+    undo = warps is not None and conf.stabilised_warps == "undo"
+    link_frames(Path(inputs["frames"]) if warps is None or undo else detect_in, images)
     names = frame_names(images)
     if len(names) < 2:
         raise InputError(f"{inputs['frames']}: {len(names)} frame(s); SfM needs at least 2")
-    mask = None
+    lit = None
     if inputs.get("mask") is not None:
         lit = cv2.imread(str(inputs["mask"]), cv2.IMREAD_GRAYSCALE)
-        mask = view.image(lit, nearest=True)
+    mask = None if lit is None else view.image(lit, nearest=True)
     timings: dict[str, float] = {}
     features, keypoints, colours = [], [], []
     with timed(timings, "extract"):
         for name in names:
-            bgr = cv2.imread(str(images / name), cv2.IMREAD_COLOR)
+            if warps is not None and lit is not None:  # the lit area, warped as the frame
+                warped = cv2.warpAffine(lit, warps[name][:2], (camera.width, camera.height))
+                mask = view.image(warped, nearest=True)
+            bgr = cv2.imread(str(detect_in / name), cv2.IMREAD_COLOR)
             if bgr is None:
                 raise InputError(f"{images / name}: not an image OpenCV can read")
             if bgr.shape[:2] != (camera.height, camera.width):
@@ -212,8 +243,12 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
                 conf.contrast_threshold,
                 mask,
             )
+            uv = view.to_camera_pixels(f.xy)
+            if undo:  # back through the warp, in OpenCV's pixel convention
+                uv = apply_warp(uv - 0.5, np.linalg.inv(warps[name])) + 0.5
+                f = cv_sfm.Features(view.to_view_pixels(uv).astype(f.xy.dtype), f.desc)
             features.append(f)
-            keypoints.append(view.to_camera_pixels(f.xy))
+            keypoints.append(uv)
             ij = np.clip(np.round(f.xy).astype(int), 0, [pin.shape[1] - 1, pin.shape[0] - 1])
             colours.append(pin[ij[:, 1], ij[:, 0], ::-1])
     with timed(timings, "match"):
@@ -249,6 +284,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
         "verified_pairs": stats.get("pairs"),
         "reprojection_rms_px": stats.get("reprojection_rms_px"),
         "bundle_adjustments": len(stats.get("bundle", [])),
+        "stabilised": None if warps is None else conf.stabilised_warps,
         "pinhole_view": {"K": view.K.tolist(), "fisheye_fov_deg": conf.fisheye_fov_deg}
         if camera.model.name == "OPENCV_FISHEYE"
         else None,

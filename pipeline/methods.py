@@ -77,6 +77,8 @@ def classic(preset: str, source: str) -> Method:
         (
             CALIBRATE,
             Step("frames", "videoscope"),
+            # 003 stabilised with VidStab: off by default, `--set stabilise.enabled=true`.
+            Step("stabilise", "off"),
             Step("classic_sfm", preset, REGISTERED),
             Step("scale", "known-size-local"),
             Step("fit", "one-diameter"),

@@ -175,7 +175,11 @@ def test_classic_is_videoscope_unwrap_with_003s_opencv_sfm_in_place_of_pycolmaps
     unwrap = [(s.name, s.preset) for s in runner.plan("videoscope-unwrap")]
     for name, bundle in (("classic", True), ("classic-no-ba", False)):
         steps = runner.plan(name)
-        swapped = [(s.name, s.preset) for s in steps]
+        names = [s.name for s in steps]
+        # 003's optional stabilisation (off by default) between the frames and the SfM.
+        assert names[names.index("frames") + 1] == "stabilise"
+        assert not next(s for s in steps if s.name == "stabilise").conf.enabled
+        swapped = [(s.name, s.preset) for s in steps if s.name != "stabilise"]
         assert [n for n, _ in swapped] == ["classic_sfm" if n == "sfm" else n for n, _ in unwrap]
         assert [p for n, p in swapped if n != "classic_sfm"] == [p for n, p in unwrap if n != "sfm"]
         sfm = next(s for s in steps if s.name == "classic_sfm")
