@@ -51,9 +51,10 @@ def test_warps_remove_the_jitter_and_keep_the_slow_path():
     inner = slice(10, n - 10)
     residual_jitter = seen[inner] - slow[inner] - (seen[inner] - slow[inner]).mean(0)
     assert np.abs(residual_jitter).max() < 0.25 * np.abs(jitter).max()
-    assert np.abs(np.diff(seen[inner], 2, axis=0)).max() < 0.2 * np.abs(
-        np.diff(path[inner], 2, axis=0)
-    ).max()
+    assert (
+        np.abs(np.diff(seen[inner], 2, axis=0)).max()
+        < 0.2 * np.abs(np.diff(path[inner], 2, axis=0)).max()
+    )
 
 
 def test_the_zoom_is_about_the_image_centre():
