@@ -1,9 +1,10 @@
 """Real image sets with known cameras, and how well a method's SfM finds those cameras
 (`borebench check-real`).
 
-An importer turns a folder into a `KnownSet`: the images, one pinhole camera, and every
-image's true cam_from_world. Middlebury's `*_par.txt` is read today; an importer for
-COLMAP models or TUM trajectories is one more entry in `IMPORTERS` (detect, read).
+An importer turns a folder into a `KnownSet`: the images, one camera, and every image's
+true cam_from_world. `IMPORTERS` (detect, read), tried in order: Middlebury's
+`*_par.txt` (a pinhole K per image), a COLMAP model (`sparse/0/` or `sparse/` beside
+`images/`) and a TUM trajectory with a `camera.json` (formats/known_sets.py).
 
 The check runs only the method's SfM step, with the photo preset its stage declares for
 an unordered set (`PHOTO_PRESETS`: every pair matched), on the images as frames and the
@@ -27,6 +28,8 @@ import numpy as np
 
 from formats.errors import InputError
 from formats.files import read_json_object, write_json
+from formats.images import common_size
+from formats.known_sets import colmap_model_dir, find_trajectory, read_colmap_set, read_tum_set
 from formats.layout import DATASET, RUN
 from formats.middlebury import KnownView, find_par, read_middlebury
 from formats.names import frame_index, frame_name
@@ -49,10 +52,14 @@ class KnownSet:
     units: str  # the unit of the true camera centres
     views: list[KnownView]
     size: tuple[int, int]  # width, height
+    colmap_camera: dict[str, Any] | None = None  # where the set gives a COLMAP camera
 
     def camera(self) -> dict[str, Any]:
-        """The set's camera as camera.json (COLMAP PINHOLE; COLMAP puts the centre of the
-        top-left pixel at (0.5, 0.5), OpenCV and Middlebury at (0, 0))."""
+        """The set's camera as camera.json: the COLMAP camera it gives, or a PINHOLE from
+        K (COLMAP puts the centre of the top-left pixel at (0.5, 0.5), OpenCV and
+        Middlebury at (0, 0))."""
+        if self.colmap_camera is not None:
+            return self.colmap_camera
         K = self.views[0].K
         w, h = self.size
         return {
@@ -76,6 +83,26 @@ def _read_middlebury(folder: Path) -> KnownSet:
     return KnownSet(Path(folder), "middlebury", par, "m", views, size)
 
 
+def _with_camera(folder: Path, kind: str, source: Path, units: str, views, camera) -> KnownSet:
+    size = common_size(folder, [v.name for v in views], str(source))
+    if size != (camera["width"], camera["height"]):
+        raise InputError(
+            f"{source}: the camera is {camera['width']}x{camera['height']}, the images "
+            f"{size[0]}x{size[1]}"
+        )
+    return KnownSet(folder, kind, source, units, views, size, camera)
+
+
+def _read_colmap(folder: Path) -> KnownSet:
+    views, camera, model_dir = read_colmap_set(folder)
+    return _with_camera(Path(folder), "colmap", model_dir, "model units", views, camera)
+
+
+def _read_tum(folder: Path) -> KnownSet:
+    views, camera, trajectory = read_tum_set(folder)
+    return _with_camera(Path(folder), "tum", trajectory, "m", views, camera)
+
+
 @dataclass(frozen=True)
 class Importer:
     kind: str
@@ -91,6 +118,18 @@ IMPORTERS = (
         lambda folder: any(folder.glob("*_par.txt")),
         _read_middlebury,
     ),
+    Importer(
+        "colmap",
+        "a COLMAP model in sparse/0/ or sparse/ beside images/",
+        lambda folder: colmap_model_dir(folder) is not None,
+        _read_colmap,
+    ),
+    Importer(
+        "tum",
+        "a TUM trajectory (*.tum or groundtruth.txt) with camera.json",
+        lambda folder: find_trajectory(folder) is not None,
+        _read_tum,
+    ),
 )
 
 
@@ -103,10 +142,7 @@ def import_known(folder: Path) -> KnownSet:
         if importer.detect(folder):
             return importer.read(folder)
     reads = "; ".join(i.what for i in IMPORTERS)
-    raise InputError(
-        f"{folder}: no known cameras here (check-real reads {reads}; COLMAP models and "
-        "TUM trajectories are not read yet)"
-    )
+    raise InputError(f"{folder}: no known cameras here (check-real reads {reads})")
 
 
 def sfm_step(method: str) -> tuple[ModuleType, str, str]:
@@ -217,6 +253,7 @@ def score(known: KnownSet, est: dict[int, tuple[np.ndarray, np.ndarray]]) -> dic
         "rotation_error_median_rad": None,
         "rotation_error_max_rad": None,
         "sim3_scale": None,
+        "rotation_alignment": None,
         "per_image": [],
     }
     if len(ks) < 3:
@@ -233,6 +270,7 @@ def score(known: KnownSet, est: dict[int, tuple[np.ndarray, np.ndarray]]) -> dic
         rotation_error_median_rad=float(np.median(errs.rotation)),
         rotation_error_max_rad=float(errs.rotation.max()),
         sim3_scale=errs.alignment.scale,
+        rotation_alignment=errs.rotation_alignment,
         per_image=[
             {
                 "name": known.views[k].name,

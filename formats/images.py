@@ -37,3 +37,22 @@ def read_png(path: Path) -> np.ndarray:
     if arr.ndim == 3 and arr.shape[2] in _TO_RGB:
         arr = cv2.cvtColor(arr, _TO_RGB[arr.shape[2]])
     return arr
+
+
+def common_size(folder: Path, names: list[str], source: str) -> tuple[int, int]:
+    """The one size (width, height) of the images `names` in `folder`; a missing image or
+    images of different sizes are refused, naming them."""
+    sizes: dict[tuple[int, int], list[str]] = {}
+    for name in names:
+        image = cv2.imread(str(Path(folder) / name), cv2.IMREAD_UNCHANGED)
+        if image is None:
+            raise InputError(f"{source}: image {name} is missing or unreadable in {folder}")
+        sizes.setdefault((image.shape[1], image.shape[0]), []).append(name)
+    if len(sizes) > 1:
+        parts = "; ".join(f"{w}x{h}: {', '.join(n)}" for (w, h), n in sorted(sizes.items()))
+        raise InputError(
+            f"{folder}: images of different sizes ({parts}); one camera needs one size"
+        )
+    if not sizes:
+        raise InputError(f"{source}: no images")
+    return next(iter(sizes))

@@ -12,10 +12,10 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from .errors import InputError
+from .images import common_size
 
 
 @dataclass(frozen=True)
@@ -102,16 +102,4 @@ def read_middlebury(folder: Path) -> tuple[list[KnownView], tuple[int, int]]:
     a missing image or images of different sizes are refused, naming them."""
     par = find_par(folder)
     views = parse_par(par.read_text(), str(par))
-    sizes: dict[tuple[int, int], list[str]] = {}
-    for v in views:
-        path = Path(folder) / v.name
-        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if image is None:
-            raise InputError(f"{par}: image {v.name} is missing or unreadable in {folder}")
-        sizes.setdefault((image.shape[1], image.shape[0]), []).append(v.name)
-    if len(sizes) > 1:
-        parts = "; ".join(f"{w}x{h}: {', '.join(n)}" for (w, h), n in sorted(sizes.items()))
-        raise InputError(
-            f"{folder}: images of different sizes ({parts}); one camera needs one size"
-        )
-    return views, next(iter(sizes))
+    return views, common_size(Path(folder), [v.name for v in views], str(par))

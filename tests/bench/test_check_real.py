@@ -109,3 +109,102 @@ def test_classic_on_temple_registers_every_image_within_goal(tmp_path):
     assert math.degrees(check["rotation_error_max_rad"]) < 1.0
     assert len(check["per_image"]) == 16
     assert "16/16" in result.stdout
+
+
+# --------------------------------------------------------------------------- COLMAP, TUM
+
+
+def temple_as_colmap(tmp_path: Path) -> Path:
+    """Temple's known cameras written as a COLMAP model beside images/."""
+    import pycolmap
+
+    from bench.real import import_known
+
+    known = import_known(TEMPLE)
+    folder = tmp_path / "temple-colmap"
+    (folder / "images").mkdir(parents=True)
+    rec = pycolmap.Reconstruction()
+    cam = known.camera()
+    rec.add_camera_with_trivial_rig(pycolmap.Camera(camera_id=1, **cam))
+    for k, view in enumerate(known.views):
+        shutil.copy(TEMPLE / view.name, folder / "images" / view.name)
+        pose = pycolmap.Rigid3d(np.c_[view.R, view.t])
+        image = pycolmap.Image(name=view.name, camera_id=1, image_id=k + 1)
+        rec.add_image_with_trivial_frame(image, pose)
+    (folder / "sparse" / "0").mkdir(parents=True)
+    rec.write_text(str(folder / "sparse" / "0"))
+    return folder
+
+
+def test_a_colmap_model_is_read_as_the_same_known_cameras(tmp_path):
+    from bench.real import import_known
+
+    middlebury = import_known(TEMPLE)
+    colmap = import_known(temple_as_colmap(tmp_path))
+    assert colmap.kind == "colmap" and colmap.size == middlebury.size == (640, 480)
+    assert colmap.camera()["model"] == "PINHOLE"
+    assert colmap.camera()["params"] == pytest.approx(middlebury.camera()["params"])
+    by_name = {Path(v.name).name: v for v in colmap.views}
+    assert set(by_name) == {v.name for v in middlebury.views}
+    for v in middlebury.views:
+        assert np.allclose(by_name[v.name].R, v.R, atol=1e-9)
+        assert np.allclose(by_name[v.name].t, v.t, atol=1e-9)
+
+
+def test_check_real_on_tiny_exported_as_images_and_tum(tiny_dataset, tmp_path):
+    """BoreBench's own exports (images named by frame index, truth/trajectory.tum) and
+    the true camera as camera.json: a TUM set; pycolmap's SfM stage finds its cameras."""
+    folder = tmp_path / "tiny-tum"
+    for fmt in ("images", "tum"):
+        result = run("export", str(tiny_dataset), "--format", fmt, "-o", str(tmp_path / fmt))
+        assert result.returncode == 0, result.stderr
+    shutil.move(tmp_path / "images" / "images", folder / "images")
+    shutil.copy(tmp_path / "tum" / "trajectory.tum", folder / "trajectory.tum")
+    shutil.copy(tiny_dataset / "truth" / "camera.json", folder / "camera.json")
+    result = run(
+        "check-real", str(folder), "--method", "videoscope-unwrap", "-o", str(tmp_path / "o")
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    check = json.loads((tmp_path / "o" / "check.json").read_text())
+    print({k: check[k] for k in ("registered", "centre_rmse_m", "rotation_error_median_rad")})
+    assert check["cameras"]["kind"] == "tum" and check["images"] == 20
+    assert check["registered_fraction"] >= 0.9
+    # tiny's trajectory is 40 mm long; pycolmap's SfM of the whole run is within 0.2 mm.
+    assert check["centre_rmse_m"] < 0.0005
+    assert math.degrees(check["rotation_error_median_rad"]) < 1.0
+
+
+def test_a_tum_set_without_camera_json_is_one_line(tmp_path):
+    folder = tmp_path / "set"
+    (folder / "images").mkdir(parents=True)
+    (folder / "groundtruth.txt").write_text("0 0 0 0 0 0 0 1\n")
+    line = one_line_error(run("check-real", str(folder), "-o", str(tmp_path / "o")))
+    assert f"{folder / 'camera.json'}: missing" in line
+
+
+def test_a_tum_image_not_named_by_an_index_is_named(tmp_path):
+    folder = tmp_path / "set"
+    (folder / "images").mkdir(parents=True)
+    (folder / "images" / "left.png").write_bytes(b"")
+    (folder / "walk.tum").write_text("0 0 0 0 0 0 0 1\n")
+    (folder / "camera.json").write_text(
+        json.dumps({"model": "PINHOLE", "width": 4, "height": 4, "params": [2, 2, 2, 2]})
+    )
+    line = one_line_error(run("check-real", str(folder), "-o", str(tmp_path / "o")))
+    assert "left.png: not named by its pose's index" in line
+
+
+def test_cameras_along_a_line_have_their_rotations_aligned_by_orientation():
+    """A camera pushed along a pipe: centres on a line leave the Sim(3)'s turn about it
+    free; the rotation errors come from the orientations' own best alignment."""
+    rng = np.random.default_rng(1)
+    true_c = np.c_[np.zeros(8), np.zeros(8), np.linspace(0, 0.04, 8)]
+    true_R = np.array([rot(rng.normal(size=3), rng.uniform(0, 0.2)) for _ in range(8)])
+    true_t = -np.einsum("nij,nj->ni", true_R, true_c)
+    Q = rot([0, 0, 1], 0.9) @ rot([1, 0, 0], 0.3)  # the estimate's world, rolled
+    est_c = 2.0 * true_c @ Q.T
+    est_R = np.einsum("nij,kj->nik", true_R, Q)
+    est_t = -np.einsum("nij,nj->ni", est_R, est_c)
+    errs = camera_errors(est_R, est_t, true_R, true_t)
+    assert errs.rotation_alignment == "orientations"
+    assert errs.centre_rmse < 1e-9 and errs.rotation.max() < 1e-6
