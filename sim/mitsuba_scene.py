@@ -122,6 +122,14 @@ def _sensor(model: SceneModel) -> dict:
     return _colmap_sensor(model.camera, model.spec.render.spp)
 
 
+def jittered_count(spp: int) -> int:
+    """The sample count the multijitter sampler takes for `spp`: a grid of isqrt(spp)
+    columns and as many rows as needed (32 → 5 × 7 = 35). Given that count, Mitsuba does
+    not warn once per frame that it rounded up."""
+    columns = max(1, math.isqrt(spp))
+    return columns * -(-spp // columns)
+
+
 def _colmap_sensor(cam, spp: int) -> dict:
     return {
         "type": register(cam),
@@ -134,7 +142,7 @@ def _colmap_sensor(cam, spp: int) -> dict:
             "rfilter": {"type": "box"},
             "pixel_format": "rgb",
         },
-        "sampler": {"type": SAMPLER, "sample_count": spp},
+        "sampler": {"type": SAMPLER, "sample_count": jittered_count(spp)},
     }
 
 

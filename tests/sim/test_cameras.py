@@ -148,3 +148,16 @@ def test_rendered_point_lands_where_pycolmap_projects_it(variant, cam):
     centroid = np.array([(img * uu).sum(), (img * vv).sum()]) / img.sum()
     expected = colmap(cam).img_from_cam(d[None])[0]
     assert np.hypot(*(centroid - expected)) < 0.1
+
+
+def test_the_sensor_asks_the_multijitter_sampler_for_the_count_it_takes(variant):
+    """Mitsuba's multijitter rounds a sample count up to a grid (32 → 35) and warns once
+    per frame; the sensor asks for that count itself."""
+    import mitsuba as mi
+
+    from sim.mitsuba_scene import SAMPLER, jittered_count
+
+    for spp in (1, 2, 4, 7, 16, 32, 50):
+        taken = mi.load_dict({"type": SAMPLER, "sample_count": jittered_count(spp)})
+        assert taken.sample_count() == jittered_count(spp) >= spp
+    assert jittered_count(32) == 35 and jittered_count(36) == 36
