@@ -32,6 +32,7 @@ from formats.versions import versions
 from formats.video import write_video
 
 from .board_clip import VIEWS, board_texture, board_views, clip_board, paper_corners
+from .budget import check_budget
 from .calibration import CLIP, TARGET, reference_spec, target_json
 from .camera_models import pixel_rays
 from .centreline import build_centreline
@@ -156,6 +157,7 @@ def render_dataset(
     partial = _prepare_partial(out, spec_hash, overwrite)
     variant = select_variant(variant)
     t0 = time.perf_counter()
+    check_budget(spec)  # too many frames or too large an atlas: refused before building
     times = frame_times(spec)
     # Refuse an impossible path before spending time on textures.
     check_clearance(spec, make_trajectory(spec, build_centreline(spec.pipe)), times)
