@@ -45,7 +45,7 @@ def _human(n: int) -> str:
 
 WHAT = {
     "video.mp4": "H.264 video of the probe camera",
-    "camera.json": "nominal calibration (COLMAP camera model)",
+    "camera.json": "COLMAP camera model (observed: nominal; truth: as rendered)",
     "inspection.json": "nominal pipe shape and size, frame rate, probe",
     "trajectory.tum": "world_from_cam of every frame",
     "model": "the true cameras and poses as a COLMAP model",
@@ -59,7 +59,7 @@ WHAT = {
     "depth": "per-frame distance along each pixel ray",
     "laser.json": "laser ring geometry (observed: nominal; truth: as rendered)",
     "steps.json": "the stepping robot's position of every frame",
-    "calibration": "clips filmed before the inspection (laser: a reference pipe)",
+    "calibration": "clips filmed before the inspection (a checkerboard; a laser's reference pipe)",
     "stripes": "per frame, the lit laser curve on the wall and in the image",
 }
 
