@@ -270,7 +270,10 @@ class RingConf:
     smooth_lines: the radius is averaged over this many lines either side, those within
     `smooth_px` of it (the stripe is smooth over a few pixels; the average takes out
     the render and sensor noise of single lines: stainless-80mm 0.20 → 0.12 px median;
-    a gap's edge averages over the lines it has)."""
+    a gap's edge averages over the lines it has); vote_ratio, vote_lines: a line's first
+    pick votes for the continuity reference only if its prominence reaches vote_ratio ×
+    the median prominence of the picks within ±vote_lines (dim stray light does not steer
+    the reference; see extract_ring)."""
 
     weights: tuple[float, float, float] = (1.0, -0.5, -0.5)
     min_contrast: float = 12.0
@@ -281,6 +284,8 @@ class RingConf:
     neighbours: int = 6
     smooth_lines: int = 2
     smooth_px: float = 1.0
+    vote_ratio: float = 0.5
+    vote_lines: int = 90
 
 
 def contrast_image(image: np.ndarray, weights: tuple[float, float, float]) -> np.ndarray:
@@ -370,7 +375,12 @@ def extract_ring(image: np.ndarray, scan: RadialScan, conf: RingConf = RingConf(
     because a ray reflected by a pipe wall keeps its speed along the pipe, so the wall
     point it first meets is nearer the lens than the lit point; (3) continuity: the
     running median of the neighbouring lines' picks is the reference, every line then
-    takes its candidate nearest that reference if within `gate_px`, else none.
+    takes its candidate nearest that reference if within `gate_px`, else none. Only picks
+    as bright as `vote_ratio` × their surroundings' vote: inside a hole the innermost
+    candidate is light on the hole's far bore face (seen through the hole, nearer the
+    image centre than the stripe and a third as bright), which otherwise pulled the
+    reference off the wall and lost the stripe for 0.6 mm before each rim (a 3 mm hole
+    measured 4.2 mm on stainless-80mm).
     Saturation: the half-maximum midpoint gives a plateau's centre (`subpixel_peaks`)."""
     contrast = contrast_image(image, conf.weights)
     lines = sample_lines(contrast, scan)
@@ -388,8 +398,12 @@ def extract_ring(image: np.ndarray, scan: RadialScan, conf: RingConf = RingConf(
     cand = local & (prominence >= thr[:, None])
     has = cand.any(1)
     radii = scan.radii.astype(np.float32)
-    r_first = np.where(has, radii[np.argmax(cand, 1)], np.nan)
-    reference = circular_running_median(r_first, conf.neighbours).astype(np.float32)
+    first = np.argmax(cand, 1)
+    r_first = np.where(has, radii[first], np.nan)
+    strength = np.where(has, prominence[np.arange(len(first)), first], np.nan)
+    level = circular_running_median(strength, conf.vote_lines)
+    votes = np.where(strength >= conf.vote_ratio * level, r_first, np.nan)
+    reference = circular_running_median(votes, conf.neighbours).astype(np.float32)
     dist = np.abs(radii[None] - reference[:, None])
     dist[~cand] = np.inf
     nearest = np.argmin(dist, 1)

@@ -58,6 +58,8 @@ class Conf(StageConf):
     neighbours: int = Field(6, ge=0)
     smooth_lines: int = Field(2, ge=0)
     smooth_px: float = Field(1.0, gt=0)
+    vote_ratio: float = Field(0.5, ge=0, le=1)
+    vote_lines: int = Field(90, ge=1)
     threads: int = Field(2, ge=1)
 
     def ring(self) -> RingConf:

@@ -120,6 +120,32 @@ def test_ring_extraction_no_stripe_and_gaps():
     assert np.isfinite(r[~quarter & ((SCAN.phi < 1.45 * np.pi) & (SCAN.phi > 0.05))]).mean() > 0.99
 
 
+def test_a_hole_with_dim_light_on_its_far_bore_loses_only_the_hole():
+    """Inside a hole the innermost candidate is the hole's far bore face, lit by stray
+    laser light: nearer the image centre than the stripe and a third as bright. It must
+    not steer the continuity reference: the stripe is kept up to the rims and the gap is
+    the hole's (before: 0.6 mm lost before each rim of stainless-80mm's 3 mm hole)."""
+    rng = np.random.default_rng(5)
+    truth = circle_radius((320.0, 240.0), 150.0)
+    image = stripe_image(rng, truth).astype(float)
+    v, u = np.mgrid[0:H, 0:W] + 0.5
+    phi = np.mod(np.arctan2(v - 240, u - 320), 2 * np.pi)
+    r = np.hypot(u - 320, v - 240)
+    hole = np.abs(phi - 1.0) < 0.04  # 0.08 rad: 23 of the 1440 lines
+    near = np.abs(r - 150) < 4
+    image[hole & near] = led_background(rng)[hole & near]  # no stripe on the hole
+    stray = hole & (np.abs(phi - 1.0) < 0.035)
+    glow = 40.0 * np.exp(-((r - 144.0) ** 2) / 2.0)  # 6 px nearer the centre
+    image[..., 0] += np.where(stray, glow, 0.0)
+    image = np.clip(np.round(image), 0, 255).astype(np.uint8)
+    found = extract_ring(image, SCAN)
+    inside = np.abs(SCAN.phi - 1.0) < 0.04 - 0.01  # a pixel (0.007 rad) off the rims
+    outside = (np.abs(SCAN.phi - 1.0) > 0.04 + 0.01) & (np.abs(SCAN.phi - 1.0) < 0.3)
+    assert np.isnan(found[inside]).all()
+    assert np.isfinite(found[outside]).all()
+    assert np.abs(found[outside] - truth(SCAN.phi[outside])).max() < 0.2
+
+
 def test_rays_match_pycolmap_and_project_back():
     cam = fisheye((0.02, -0.01, 0.003, -0.001))
     rng = np.random.default_rng(0)
