@@ -316,6 +316,18 @@ def circular_running_median(values: np.ndarray, half: int) -> np.ndarray:
     return np.where(n > 0, med, np.nan)
 
 
+def coarse_running_median(values: np.ndarray, half: int, samples: int = 15) -> np.ndarray:
+    """circular_running_median over ±half, taken on every k-th value (about `samples`
+    each side) and held over the k values around it: a wide window at a tenth of the
+    cost (n must be a multiple of k, else the full median)."""
+    k = max(1, half // samples)
+    n = len(values)
+    if k == 1 or n % k:
+        return circular_running_median(values, half)
+    coarse = circular_running_median(values[k // 2 :: k], max(1, half // k))
+    return np.repeat(coarse, k)
+
+
 def _take(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
     return np.take_along_axis(a, idx, axis=1)
 
@@ -401,7 +413,7 @@ def extract_ring(image: np.ndarray, scan: RadialScan, conf: RingConf = RingConf(
     first = np.argmax(cand, 1)
     r_first = np.where(has, radii[first], np.nan)
     strength = np.where(has, prominence[np.arange(len(first)), first], np.nan)
-    level = circular_running_median(strength, conf.vote_lines)
+    level = coarse_running_median(strength, conf.vote_lines)
     votes = np.where(strength >= conf.vote_ratio * level, r_first, np.nan)
     reference = circular_running_median(votes, conf.neighbours).astype(np.float32)
     dist = np.abs(radii[None] - reference[:, None])
