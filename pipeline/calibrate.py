@@ -173,6 +173,20 @@ def _criteria(iterations: int):
     return (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, iterations, 1e-12)
 
 
+def intrinsic_matrix(params) -> np.ndarray:
+    """K (3 × 3) of COLMAP's fx, fy, cx, cy (the first four params)."""
+    fx, fy, cx, cy = params[:4]
+    return np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], np.float64)
+
+
+def fisheye_kd(params, terms: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """cv2.fisheye's K and D (4 × 1) of OPENCV_FISHEYE params; k beyond `terms` zero."""
+    k = list(params[4:8])
+    return intrinsic_matrix(params), np.array(
+        [*k[:terms], *[0.0] * (4 - terms)], np.float64
+    ).reshape(4, 1)
+
+
 def calibrate_pinhole(
     object_points: np.ndarray,
     views: list[np.ndarray],
@@ -184,8 +198,7 @@ def calibrate_pinhole(
     fixed at zero and no tangential terms, started from `guess`. `size` is (w, h)."""
     import cv2
 
-    fx, fy, cx, cy = guess[:4]
-    K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], np.float64)
+    K = intrinsic_matrix(guess)
     dist = np.zeros(5)
     flags = (
         cv2.CALIB_USE_INTRINSIC_GUESS
@@ -221,7 +234,6 @@ def _fisheye_fit(obj, views, keep, size, guess, terms, iterations):
     """One cv2.fisheye.calibrate of the views `keep`, k_{terms+1}..k4 fixed at zero."""
     import cv2
 
-    fx, fy, cx, cy, *k = guess
     flags = (
         cv2.fisheye.CALIB_USE_INTRINSIC_GUESS
         | cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC
@@ -230,8 +242,7 @@ def _fisheye_fit(obj, views, keep, size, guess, terms, iterations):
     )
     for name in FIX_TERMS[terms:]:
         flags |= getattr(cv2.fisheye, name)
-    K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], np.float64)
-    D = np.array([*k[:terms], *[0.0] * (4 - terms)], np.float64).reshape(4, 1)
+    K, D = fisheye_kd(guess, terms)
     return cv2.fisheye.calibrate(
         [obj] * len(keep),
         [views[i].reshape(1, -1, 2).astype(np.float64) for i in keep],
@@ -325,9 +336,7 @@ def held_out_rms(
         held = list(range(f, len(views), folds))
         train = [views[i] for i in range(len(views)) if i % folds != f]
         cal = calibrate_fisheye(object_points, train, size, guess, iterations, 3, terms)
-        fx, fy, cx, cy, *k = cal.params
-        K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], np.float64)
-        D = np.array(k, np.float64).reshape(4, 1)
+        K, D = fisheye_kd(cal.params)
         residuals += [fisheye_view_residuals(obj, views[i], K, D) for i in held]
     return _rms(residuals)[0]
 
