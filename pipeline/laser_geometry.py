@@ -268,12 +268,20 @@ class RingConf:
     at half maximum along the line); gate_px: largest departure of a line's peak from
     the running median of its neighbours (`neighbours` lines either side);
     smooth_lines: the radius is averaged over this many lines either side, those within
-    `smooth_px` of it (the stripe is smooth over a few pixels; the average takes out
-    the render and sensor noise of single lines: stainless-80mm 0.20 → 0.12 px median;
-    a gap's edge averages over the lines it has); vote_ratio, vote_lines: a line's first
-    pick votes for the continuity reference only if its prominence reaches vote_ratio ×
-    the median prominence of the picks within ±vote_lines (dim stray light does not steer
-    the reference; see extract_ring)."""
+    `smooth_px` of it (a profile filter along the ring: ±7 of 1440 lines is ±1.2 mm of an
+    80 mm bore; a step deeper than smooth_px is kept, a gap's edge averages over the
+    lines it has; stainless-80mm GOM sigma 0.060 → 0.048 mm from ±2 to ±7); vote_ratio,
+    vote_lines: a line's first pick votes for the continuity reference only if its
+    prominence reaches vote_ratio × the median prominence of the picks within
+    ±vote_lines (dim stray light does not steer the reference; see extract_ring);
+    blur_px: σ of the Gaussian the stripe is re-centred on (`smooth_centres`, Steger's
+    line detector): the red-minus-grey contrast is all chroma, which H.264's 4:2:0
+    carries at half resolution, and a stripe a pixel or two wide sampled between pixels
+    locks its centre to the grid, the same bias on a line in every frame; smoothed it is
+    band-limited (stainless-80mm single lines 0.20 → 0.06 px median against the truth;
+    0: none); edge_ratio: a gap (hole, slot) is widened over the lines next to it whose
+    stripe is below edge_ratio × its usual height (`trim_gap_edges`; 0: none).
+    """
 
     weights: tuple[float, float, float] = (1.0, -0.5, -0.5)
     min_contrast: float = 12.0
@@ -282,16 +290,23 @@ class RingConf:
     max_width_px: float = 8.0
     gate_px: float = 2.5
     neighbours: int = 6
-    smooth_lines: int = 2
+    smooth_lines: int = 7
     smooth_px: float = 1.0
     vote_ratio: float = 0.5
     vote_lines: int = 90
+    blur_px: float = 1.5
+    edge_ratio: float = 0.2
 
 
 def contrast_image(image: np.ndarray, weights: tuple[float, float, float]) -> np.ndarray:
     """weights · RGB as float32 (H, W)."""
     m = np.asarray([weights], np.float32)
     return cv2.transform(np.ascontiguousarray(image).astype(np.float32), m)
+
+
+def smoothed(contrast: np.ndarray, sigma_px: float) -> np.ndarray:
+    """The contrast image under a Gaussian of σ sigma_px."""
+    return cv2.GaussianBlur(contrast, (0, 0), sigma_px, borderType=cv2.BORDER_REPLICATE)
 
 
 def sample_lines(contrast: np.ndarray, scan: RadialScan) -> np.ndarray:
@@ -392,7 +407,9 @@ def extract_ring(image: np.ndarray, scan: RadialScan, conf: RingConf = RingConf(
     candidate is light on the hole's far bore face (seen through the hole, nearer the
     image centre than the stripe and a third as bright), which otherwise pulled the
     reference off the wall and lost the stripe for 0.6 mm before each rim (a 3 mm hole
-    measured 4.2 mm on stainless-80mm).
+    measured 4.2 mm on stainless-80mm). Then gaps are widened to where the stripe fades
+    (`trim_gap_edges`), the centres taken on the smoothed contrast (`smooth_centres`) and
+    averaged along the ring (`circular_close_mean`).
     Saturation: the half-maximum midpoint gives a plateau's centre (`subpixel_peaks`)."""
     contrast = contrast_image(image, conf.weights)
     lines = sample_lines(contrast, scan)
@@ -420,12 +437,63 @@ def extract_ring(image: np.ndarray, scan: RadialScan, conf: RingConf = RingConf(
     dist[~cand] = np.inf
     nearest = np.argmin(dist, 1)
     ok = dist[np.arange(len(nearest)), nearest] <= conf.gate_px  # False for NaN reference
-    pos, _, _ = subpixel_peaks(lines, nearest, half, conf.max_width_px / step)
+    pos, height, _ = subpixel_peaks(lines, nearest, half, conf.max_width_px / step)
     radius = np.where(ok, scan.radii[0] + pos * step, np.nan)
     # Final continuity check on the refined radii.
     smooth = circular_running_median(radius, conf.neighbours)
     radius = np.where(np.abs(radius - smooth) <= conf.gate_px, radius, np.nan)
+    if conf.edge_ratio > 0:
+        radius = trim_gap_edges(radius, height, conf.edge_ratio * level)
+    if conf.blur_px > 0:
+        radius = smooth_centres(contrast, scan, nearest, radius, conf)
     return circular_close_mean(radius, conf.smooth_lines, conf.smooth_px)
+
+
+def smooth_centres(
+    contrast: np.ndarray, scan: RadialScan, index: np.ndarray, radius: np.ndarray, conf: RingConf
+) -> np.ndarray:
+    """The stripe's radius on the lines it was found on (`radius`, NaN: none), re-centred
+    on the contrast smoothed by blur_px (Steger), except within the smoothing's reach of
+    a gap, where the smoothed stripe leans away from the missing light and the sharp
+    centre is kept. Lines whose smoothed stripe is fainter than min_contrast (a speck of
+    stray light, sharp but small) are dropped."""
+    step = scan.step
+    half = max(2, int(round(conf.window_px / step)))
+    lines = sample_lines(smoothed(contrast, conf.blur_px), scan)
+    wide = conf.max_width_px + 2.4 * conf.blur_px
+    pos, height, _ = subpixel_peaks(lines, index, half, wide / step)
+    fine = scan.radii[0] + pos * step
+    # A ring of radius r blurred by σ peaks σ²/2r inside it (the Bessel factor of a
+    # blurred circle); the ring's curvature about the scan origin stands in for its own.
+    fine = fine + conf.blur_px**2 / (2 * np.maximum(fine, 1.0))
+    gap = ~np.isfinite(radius)
+    reach = 2.5 * conf.blur_px  # px along the ring
+    ring_px = np.nanmedian(radius) * (2 * np.pi / len(radius)) if (~gap).any() else 1.0
+    lines_reach = int(np.ceil(reach / max(ring_px, 1e-6)))
+    near = np.zeros(len(radius), bool)
+    for shift in range(-lines_reach, lines_reach + 1):
+        near |= np.roll(gap, shift)
+    out = np.where(near | ~np.isfinite(fine), radius, fine)
+    out = np.where(np.isfinite(height) & (height < conf.min_contrast), np.nan, out)
+    return np.where(gap, np.nan, out)
+
+
+def trim_gap_edges(radius: np.ndarray, height: np.ndarray, floor: np.ndarray) -> np.ndarray:
+    """Widen every gap of `radius` (NaN runs, wrapping) over the neighbouring lines whose
+    stripe is lower than `floor` (K,): a line that grazes a hole's edge still sees part of
+    the stripe's blurred footprint, so without this a hole measures a line or two short
+    at each edge; with floor at half the stripe's usual height the gap ends where half
+    the light is gone (stainless-80mm: the 10 and 12 mm holes 0.26 mm short before)."""
+    gap = ~np.isfinite(radius)
+    if not gap.any() or gap.all():
+        return radius
+    faint = np.isfinite(height) & (height < floor)
+    grown = gap.copy()
+    while True:
+        more = (np.roll(grown, 1) | np.roll(grown, -1)) & faint & ~grown
+        if not more.any():
+            return np.where(grown, np.nan, radius)
+        grown |= more
 
 
 def circular_close_mean(values: np.ndarray, half: int, within: float) -> np.ndarray:

@@ -56,10 +56,12 @@ class Conf(StageConf):
     max_width_px: float = Field(8.0, gt=0)
     gate_px: float = Field(2.5, gt=0)
     neighbours: int = Field(6, ge=0)
-    smooth_lines: int = Field(2, ge=0)
+    smooth_lines: int = Field(7, ge=0)
     smooth_px: float = Field(1.0, gt=0)
     vote_ratio: float = Field(0.5, ge=0, le=1)
     vote_lines: int = Field(90, ge=1)
+    blur_px: float = Field(1.5, ge=0)
+    edge_ratio: float = Field(0.2, ge=0, lt=1)
     threads: int = Field(2, ge=1)
 
     def ring(self) -> RingConf:

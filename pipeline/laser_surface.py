@@ -147,6 +147,8 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
             scanned,
             max(conf.defect_threshold_m, conf.defect_sigmas * sigma),
             conf.defect_min_samples,
+            centre_world[k],
+            circle.radius,
         )
         if found:
             defects.append({"frame": int(frames[k]), "defects": found})

@@ -152,6 +152,8 @@ def defects_along_ring(
     scanned: np.ndarray,
     threshold: float,
     min_samples: int = 2,
+    centre: np.ndarray | None = None,
+    radius: float | None = None,
 ) -> list[dict]:
     """Departures from the fit along one ring: circular runs of scan angles where the
     stripe is missing (scanned, but no point: a hole, a slot, a shadow) or departs from
@@ -164,7 +166,11 @@ def defects_along_ring(
     for n samples (its edges lie halfway between samples) — for a run where the stripe
     is missing, the same over its missing samples only (the hole, without the lit rim or
     stray light beside it; the whole run's is `run_extent_m`); runs next to an unscanned
-    angle, or filling the whole ring, have no bounds and are not reported."""
+    angle, or filling the whole ring, have no bounds and are not reported. With the
+    ring's fitted `centre` (3,) and `radius` the extents are arcs of that circle over
+    the angle the bounding points subtend, as a defect's size around a pipe is given
+    (a 30 mm slot around an 80 mm bore spans a 29.3 mm chord; the bounding points' own
+    radii, on a rim, are the least certain); without, chords."""
     state = np.full(n_angles, 2, np.int8)  # 2 missing, 1 departs, 0 normal, -1 unscanned
     state[~np.asarray(scanned, bool)] = -1
     res_at = np.full(n_angles, np.nan)
@@ -194,13 +200,13 @@ def defects_along_ring(
         else:
             kind = "outward" if res[np.nanargmax(np.abs(res))] > 0 else "inward"
         present = run[state[run] == 1]
-        extent = float(np.linalg.norm(p1 - p0) * n / (n + 1))
+        extent = _span(p0, p1, centre, radius) * n / (n + 1)
         if kind == "missing":  # the hole itself: the span where the stripe is gone
             gone = np.flatnonzero(state[run] == 2)
             m = gone[-1] - gone[0] + 1
             q0 = points[slot[order[a + gone[0] - 1]]]
             q1 = points[slot[order[(a + gone[-1] + 1) % n_angles]]]
-            extent_run, extent = extent, float(np.linalg.norm(q1 - q0) * m / (m + 1))
+            extent_run, extent = extent, _span(q0, q1, centre, radius) * m / (m + 1)
         else:
             extent_run = extent
         out.append(
@@ -217,6 +223,14 @@ def defects_along_ring(
             }
         )
     return out
+
+
+def _span(p0: np.ndarray, p1: np.ndarray, centre: np.ndarray | None, radius: float | None) -> float:
+    """The chord p0–p1, or with a centre and radius the arc between them about it."""
+    if centre is None or radius is None:
+        return float(np.linalg.norm(p1 - p0))
+    a, b = p0 - centre, p1 - centre
+    return float(radius * math.atan2(float(np.linalg.norm(np.cross(a, b))), float(a @ b)))
 
 
 def _largest(values: np.ndarray) -> float | None:

@@ -23,6 +23,7 @@ from pipeline.laser_geometry import (
     radial_scan,
     stripe_points_in_pipe,
     triangulate,
+    trim_gap_edges,
 )
 from pipeline.ring_fit import defects_along_ring, fit_circle, fit_ellipse
 
@@ -383,3 +384,56 @@ def test_bad_laser_json_is_one_line():
         parse_laser({}, "observed/laser.json")
     with pytest.raises(InputError, match="'pitch_deg' must be a finite number"):
         parse_laser({"baseline_m": 0.01, "pitch_deg": "1"}, "observed/laser.json")
+
+
+def test_arc_extents_about_the_ring_centre():
+    """A 30 mm gap around an 80 mm ring: 30 mm as an arc about the fitted centre, the
+    29.3 mm chord without one."""
+    psi = np.linspace(0, 2 * np.pi, 1440, endpoint=False)
+    centre = np.array([0.001, -0.002, 0.0])
+    pts = centre + 0.04 * np.column_stack([np.cos(psi), np.sin(psi), np.zeros_like(psi)])
+    gap = np.abs(psi - 2.0) < 0.015 / 0.04
+    idx = np.flatnonzero(~gap)
+    res = np.zeros(len(idx))
+    scanned = np.ones(1440, bool)
+    (arc,) = defects_along_ring(idx, pts[idx], res, 1440, scanned, 2e-4, 2, centre, 0.04)
+    (chord,) = defects_along_ring(idx, pts[idx], res, 1440, scanned, 2e-4)
+    line = 0.04 * 2 * np.pi / 1440
+    assert abs(arc["extent_m"] - gap.sum() * line) < 1e-9
+    assert abs(arc["extent_m"] - 0.03) < line
+    assert abs(chord["extent_m"] - 2 * 0.04 * math.sin(0.015 / 0.04)) < line
+
+
+def test_gap_edges_widen_over_fading_lines():
+    """A gap grows over the neighbouring lines whose stripe is below the floor, only
+    those joined to it; a faint line elsewhere stays."""
+    radius = np.full(60, 100.0)
+    radius[20:30] = np.nan
+    height = np.full(60, 80.0)
+    height[[17, 18, 19, 30, 45]] = [50.0, 10.0, 5.0, 12.0, 3.0]
+    out = trim_gap_edges(radius, height, np.full(60, 16.0))
+    assert np.flatnonzero(np.isnan(out)).tolist() == list(range(18, 31))
+    assert np.isfinite(out[45]) and np.isfinite(out[17])
+    assert np.array_equal(trim_gap_edges(np.full(5, 1.0), np.zeros(5), np.ones(5)), np.ones(5))
+
+
+def test_smoothed_centres_take_out_the_video_chroma_bias(tmp_path):
+    """A stripe through real H.264 (4:2:0: the red contrast at half resolution): centred
+    on the smoothed contrast, its error's tail is far smaller than on the sharp one."""
+    from formats.video import read_frames, write_video
+
+    radius_at = circle_radius((323.3, 237.9), 130.0)
+    image = stripe_image(np.random.default_rng(3), radius_at, sigma=0.8)
+    write_video(tmp_path / "v.mp4", iter([image, image]), 15.0)
+    decoded = [im for _, _, im in read_frames(tmp_path / "v.mp4")][-1]
+    scan = radial_scan(
+        W, H, np.array([320.0, 240.0]), 1440, 0.5, band=np.tile([110.0, 150.0], (1440, 1))
+    )
+    err = {}
+    for blur in (0.0, RingConf().blur_px):
+        r = extract_ring(decoded, scan, replace(RingConf(), blur_px=blur))
+        assert np.isfinite(r).mean() > 0.99
+        err[blur] = np.abs(r - radius_at(scan.phi))[np.isfinite(r)]
+    sharp, smooth = err[0.0], err[RingConf().blur_px]
+    assert np.percentile(smooth, 95) < 0.7 * np.percentile(sharp, 95)
+    assert np.median(smooth) < np.median(sharp) and np.median(smooth) < 0.04
