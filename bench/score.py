@@ -342,8 +342,9 @@ def through_defect_metrics(truth: Truth, defects: dict, align: Similarity) -> li
         if d["type"] in ("hole", "slot") and s0 <= d["s"] <= s1:
             along, around = profile.footprint(d["type"], d)
             u = d["perimeter_position_m"]
+            size = {k: d[k] for k in ("diameter", "length", "width", "orientation") if k in d}
             expected.append(
-                {"type": d["type"], "s": d["s"], "u": u, "along": along, "around": around}
+                {"type": d["type"], "s": d["s"], "u": u, "along": along, "around": around, **size}
             )
     if not expected:
         return []

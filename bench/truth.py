@@ -71,8 +71,17 @@ class Truth:
         return self.tolerance_m or 0.01 * float(np.median(self.sizes()))
 
     def project_to_centreline(self, points: np.ndarray) -> np.ndarray:
-        """s of the nearest centreline sample for each point."""
-        return np.asarray(self.centreline["s"])[self._nearest_sample(points)]
+        """s of the centreline point nearest each point: the nearest sample's s plus the
+        offset along its tangent (held within the neighbouring samples), so s is not
+        rounded to the centreline's sampling (1 mm: rings 0.5 mm apart would share s)."""
+        grid = np.asarray(self.centreline["s"])
+        i = self._nearest_sample(points)
+        c = np.asarray(self.centreline["points"])[i]
+        t = np.asarray(self.centreline["tangents"])[i]
+        along = ((np.atleast_2d(points) - c) * t).sum(1)
+        lo = grid[np.maximum(i - 1, 0)]
+        hi = grid[np.minimum(i + 1, len(grid) - 1)]
+        return np.clip(grid[i] + along, lo, hi)
 
     def theta_of(self, points: np.ndarray) -> np.ndarray:
         """θ of wall points: from the top, clockwise looking along +s, in [0, 2π)."""

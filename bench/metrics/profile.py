@@ -114,6 +114,28 @@ def footprint(kind: str, size: dict) -> tuple[float, float]:
     return along, around
 
 
+def chord_around(kind: str, size: dict, x: np.ndarray) -> np.ndarray:
+    """Extent (m) around the wall of a hole's or slot's outline at offsets x (m) along s
+    from its centre: what a ring crossing there sees of it (0 where it misses). A slot is
+    the simulator's stadium: a segment of length − width, orientation 0 along s, with
+    round ends of the width."""
+    x = np.atleast_1d(np.asarray(x, float))
+    if kind == "hole":
+        r = size["diameter"] / 2
+        return 2 * np.sqrt(np.clip(r * r - x * x, 0, None))
+    half = max(0.0, (size["length"] - size["width"]) / 2)
+    w = size["width"] / 2
+    a = size.get("orientation", 0.0)
+    t = np.linspace(-half, half, 401)
+    cx, cy = t * math.cos(a), t * math.sin(a)
+    reach = w * w - (x[:, None] - cx[None]) ** 2  # discs along the segment the ring meets
+    inside = reach >= 0
+    root = np.sqrt(np.where(inside, reach, 0))
+    lo = np.where(inside, cy - root, np.inf).min(1)
+    hi = np.where(inside, cy + root, -np.inf).max(1)
+    return np.where(hi > lo, hi - lo, 0.0)
+
+
 def match_defects(
     expected: list[dict],
     found_s: np.ndarray,
@@ -121,11 +143,16 @@ def match_defects(
     found_extent: np.ndarray,
     perimeter: float,
     margin: float,
+    central: float = 0.8,
 ) -> list[dict]:
-    """Each expected defect ({"s", "u", "along", "around"}: centre along s and around the
-    wall, extents, m) with the found runs whose centre lies in its footprint widened by
-    `margin`: found or not, and its size around the wall as measured (the longest run:
-    the ring that crossed it widest) against the true extent around."""
+    """Each expected defect ({"type", "s", "u", "along", "around"} and its size fields:
+    diameter, or length, width, orientation; m) with the found runs whose centre lies in
+    its footprint widened by `margin`: found or not, and its size around the wall as the
+    rings saw it. Each run is compared with the true outline's extent around at its own
+    s (`chord_around`: a ring crossing a 45° slot sees width / sin 45°, not the slot's
+    whole span around); the size error is the median |measured − true| over the rings
+    crossing where the outline is at least `central` × its widest (off there, a ring's
+    true extent changes fast with its s), all crossing rings where none did."""
     out = []
     for d in expected:
         du = np.abs((found_u - d["u"] + perimeter / 2) % perimeter - perimeter / 2)
@@ -134,8 +161,15 @@ def match_defects(
         )
         row = {**d, "found": bool(hit.any()), "runs": int(hit.sum())}
         if hit.any():
+            true = chord_around(d["type"], d, found_s[hit] - d["s"])
+            widest = chord_around(d["type"], d, np.linspace(-d["along"], d["along"], 801)).max()
+            mid = true >= central * widest
+            use = mid if mid.any() else np.ones(len(true), bool)
+            err = found_extent[hit][use] - true[use]
             row["measured_around"] = float(found_extent[hit].max())
-            row["size_error"] = abs(row["measured_around"] - d["around"])
+            row["size_error"] = float(np.median(np.abs(err)))
+            row["size_error_signed"] = float(np.median(err))
+            row["rings_compared"] = int(use.sum())
             row["measured_along"] = float(np.ptp(found_s[hit]))
         out.append(row)
     return out

@@ -189,20 +189,58 @@ def test_footprints_and_matching_of_holes_and_slots():
     along, around = footprint("slot", {"length": 0.02, "width": 0.002, "orientation": np.pi / 2})
     assert along == pytest.approx(0.002) and around == pytest.approx(0.02)
     perimeter = 0.25
+    hole = {"type": "hole", "diameter": 0.003}
+    slot = {"type": "slot", "length": 0.02, "width": 0.002, "orientation": 0.0}
     expected = [
-        {"s": 0.10, "u": 0.001, "along": 0.003, "around": 0.003},  # across θ = 0
-        {"s": 0.20, "u": 0.1, "along": 0.02, "around": 0.002},
-        {"s": 0.30, "u": 0.1, "along": 0.005, "around": 0.005},  # never crossed
+        {**hole, "s": 0.10, "u": 0.001, "along": 0.003, "around": 0.003},  # across θ = 0
+        {**slot, "s": 0.20, "u": 0.1, "along": 0.02, "around": 0.002},
+        {**hole, "s": 0.30, "u": 0.1, "along": 0.005, "around": 0.005, "diameter": 0.005},
     ]
     # Rings 0.5 mm apart crossing the first hole (chords of a 3 mm circle, across the
-    # wrap of θ) and the slot; one stray run elsewhere.
+    # wrap of θ, each 0.1 mm long) and the slot; one stray run elsewhere.
     rings = np.arange(-1.25, 1.3, 0.5) * 1e-3
     chords = 2 * np.sqrt(1.5e-3**2 - rings**2)
     s = np.concatenate([0.10 + rings, [0.195, 0.205], [0.5]])
     u = np.concatenate([np.full(len(rings), perimeter - 0.0001), [0.1, 0.1], [0.0]])
-    extent = np.concatenate([chords, [0.0019, 0.0021], [0.004]])
+    extent = np.concatenate([chords + 1e-4, [0.0019, 0.0021], [0.004]])
     rows = match_defects(expected, s, u, extent, perimeter, margin=0.0005)
     assert [r["found"] for r in rows] == [True, True, False]
     assert rows[0]["runs"] == len(rings)
-    assert rows[0]["size_error"] == pytest.approx(0.003 - chords.max())
+    # Each ring against the hole's chord at its own s, the central ones (chord ≥ 80 %).
+    assert rows[0]["size_error"] == pytest.approx(1e-4)
+    assert rows[0]["size_error_signed"] == pytest.approx(1e-4)
+    assert rows[0]["rings_compared"] == int(np.sum(chords >= 0.8 * 0.003))
     assert rows[1]["measured_around"] == pytest.approx(0.0021)
+    assert rows[1]["size_error"] == pytest.approx(1e-4)
+
+
+def test_outline_chords_of_holes_and_slots():
+    """What a ring crossing a hole or slot at offset x along s sees of it around the wall."""
+    from bench.metrics.profile import chord_around
+
+    x = np.array([0.0, 0.001, 0.0015, 0.002])
+    np.testing.assert_allclose(
+        chord_around("hole", {"diameter": 0.003}, x), [0.003, 2 * np.sqrt(1.25e-6), 0, 0]
+    )
+    # A slot around the pipe: its length in the middle, the round ends' chords near its sides.
+    around = {"length": 0.03, "width": 0.004, "orientation": np.pi / 2}
+    np.testing.assert_allclose(chord_around("slot", around, [0.0]), 0.03, rtol=1e-6)
+    np.testing.assert_allclose(
+        chord_around("slot", around, [0.001]), 0.026 + 2 * np.sqrt(0.002**2 - 0.001**2), rtol=1e-4
+    )
+    # At 45°, a ring through its middle crosses width / sin 45°, not its 19.8 mm span.
+    oblique = {"length": 0.025, "width": 0.003, "orientation": np.pi / 4}
+    np.testing.assert_allclose(
+        chord_around("slot", oblique, [0.0, 0.003]), 0.003 / np.sin(np.pi / 4), rtol=1e-3
+    )
+    assert chord_around("slot", oblique, [0.02])[0] == 0.0
+
+
+def test_centreline_position_is_not_rounded_to_its_samples(tmp_path):
+    """Points between the centreline's samples get their own s (rings 0.5 mm apart on a
+    1 mm centreline must not share one)."""
+    truth, _ = cylinder_truth(tmp_path, 0.04, 2, 0.03, 0.0005)
+    z0 = truth.centreline["points"][0][2]
+    s = np.array([0.0123, 0.01275, 0.0131])
+    wall = np.column_stack([np.full(3, 0.04), np.zeros(3), z0 + s])
+    np.testing.assert_allclose(truth.project_to_centreline(wall), s, atol=1e-12)
