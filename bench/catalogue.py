@@ -366,8 +366,10 @@ METRICS: tuple[MetricInfo, ...] = (
         "profile.defect_size_error_max",
         "m",
         "lower",
-        "Largest error of a found hole's or slot's size around the wall (the widest run of "
-        "missing stripe over it against its true extent).",
+        "Largest error of a found hole's or slot's size around the wall: per defect, the "
+        "median |arc of missing stripe − the true outline's extent around at that ring's s| "
+        "over the rings crossing where the outline is ≥ 80 % of its widest (a ring across a "
+        "45° slot sees width / sin 45°, not its whole span).",
     ),
     _m(
         "profile.calibration_baseline_error",
