@@ -271,6 +271,14 @@ def score(
         ),
     ] = False,
     method: Annotated[str, typer.Option(help="Name for the other tool's results.")] = "external",
+    allow_failed: Annotated[
+        bool,
+        typer.Option(
+            "--allow-failed",
+            help="Score a RUN whose run.json is not 'complete' (failed or unfinished) "
+            "anyway; refused by default.",
+        ),
+    ] = False,
     out: Annotated[
         Path | None,
         typer.Option(
@@ -290,7 +298,7 @@ def score(
                 "give a RUN folder or --trajectory/--cloud/--panorama/--profiles/--camera"
             )
         if run is not None:
-            _score(dataset, run, floor)
+            _score(dataset, run, floor, allow_failed)
             return
         from .score import score_files
 
@@ -352,13 +360,15 @@ def _write_scores(path: Path, scores: dict, scored, truth) -> None:
     write_heatmaps(path.parent, truth, scored)
 
 
-def _score(dataset: Path, run: Path, floor: bool = False) -> dict:
+def _score(dataset: Path, run: Path, floor: bool = False, allow_failed: bool = False) -> dict:
     from formats.layout import RUN
 
     from .score import score_run
 
     with err_console.status("scoring"):
-        scores, scored, truth = score_run(dataset, run, floor)
+        scores, scored, truth = score_run(dataset, run, floor, allow_failed)
+    if scores["status"] != "complete":
+        err_console.print(f"[bold yellow]scored a {scores['status']} run:[/] {run}")
     _write_scores(run / RUN.scores, scores, scored, truth)
     console.print(scores_table(scores))
     return scores
@@ -416,7 +426,7 @@ def run(
                     progress=lambda d, t: bar.update(task, completed=d, total=t),
                 )
         result = _reconstruct(dataset, method, out / "run")
-        _score(dataset, out / "run")
+        _score(dataset, out / "run", allow_failed=True)  # a failure is reported below
     except KNOWN_ERRORS as exc:
         _fail(exc)
     if result.status != "complete":

@@ -14,6 +14,7 @@ import logging
 import math
 from collections import Counter
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -606,15 +607,25 @@ def scores_json(dataset, outputs: Outputs, scored: Scored) -> dict[str, Any]:
 # --------------------------------------------------------------------------- entry points
 
 
-def score_run(dataset, run, floor: bool = False) -> tuple[dict[str, Any], Scored, Truth]:
+def score_run(
+    dataset, run, floor: bool = False, allow_failed: bool = False
+) -> tuple[dict[str, Any], Scored, Truth]:
     """A run folder against its dataset: (scores.json content, the score, the truth). With
-    `floor`, the displacement metrics also carry their truth-pose floor."""
+    `floor`, the displacement metrics also carry their truth-pose floor. A run whose
+    run.json is not "complete" (failed, or still running / cut off) is refused unless
+    `allow_failed`: its outputs are partial, and its scores would look like a result."""
     from .floor import FloorUnavailable, truth_pose_panorama
     from .outputs import load_run
     from .truth import load_truth
 
-    truth = load_truth(dataset)
     outputs = load_run(dataset, run)
+    if outputs.status != "complete" and not allow_failed:
+        reason = outputs.cost.get("reason") or "no reason recorded"
+        raise ScoreError(
+            f"{Path(run) / 'run.json'}: status is {outputs.status!r} ({reason}), not "
+            "'complete'; its outputs are partial (score them anyway: --allow-failed)"
+        )
+    truth = load_truth(dataset)
     floor_pano: Panorama | str | None = None
     if floor and outputs.panorama is not None:
         try:

@@ -128,6 +128,28 @@ def test_score_refuses_a_run_of_another_dataset(tiny_run, tmp_path):
     assert result.returncode == 1 and "another dataset" in result.stderr
 
 
+@pytest.mark.parametrize("status", ["running", "failed"])
+def test_score_refuses_an_unfinished_or_failed_run(tiny_run, tmp_path, status):
+    """A run cut off (run.json still "running") or failed is not scored as if it were a
+    result, unless asked; nothing is written when refused."""
+    out, _ = tiny_run
+    run = tmp_path / "run"
+    shutil.copytree(out / "run", run)
+    (run / "scores.json").unlink(missing_ok=True)
+    record = json.loads((run / "run.json").read_text())
+    record.update(status=status, reason="killed" if status == "failed" else None)
+    (run / "run.json").write_text(json.dumps(record))
+    result = borebench("score", str(out / "dataset"), str(run))
+    assert result.returncode == 1, result.stdout[-500:]
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert "run.json" in result.stderr and repr(status) in result.stderr
+    assert "--allow-failed" in result.stderr and not (run / "scores.json").exists()
+    result = borebench("score", str(out / "dataset"), str(run), "--allow-failed")
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert f"scored a {status} run" in result.stderr
+    assert json.loads((run / "scores.json").read_text())["status"] == status
+
+
 @pytest.mark.parametrize(
     ("break_it", "message"),
     [
