@@ -687,6 +687,8 @@ def gate(
             raise InputError(f"{db}: no results history here")
         with History(db) as hist:
             rows = _rows_of(hist, _sweep_id(hist, sweep_name, db))
+        if not rows:
+            raise InputError(f"{db}: the sweep has no results to gate")
         if update_baseline:
             if baseline is None:
                 raise typer.BadParameter("--update-baseline needs --baseline FILE")
@@ -707,6 +709,8 @@ def gate(
     console.print(table)
     failed = sum(not o.passed for o in outcomes)
     console.print(f"{len(outcomes) - failed} passed, {failed} failed")
+    if not outcomes:
+        err_console.print(f"no rule of {gates} applies to any job of this sweep", soft_wrap=True)
     if failed:
         raise typer.Exit(code=1)
 

@@ -333,6 +333,13 @@ def evaluate(
         scene, method, seed = job
         status, values = jobs[job]
         failed = status == "failed"
+        rules = (*absolute, *(relative if baseline is not None else ()))
+        if failed and not any(_applies(r, scene, method) for r in rules):
+            # No rule covers it, but a job that failed never passes a gate.
+            outcomes.append(
+                Outcome("status", scene, method, seed, "status", None, None, False, "job failed")
+            )
+            continue
 
         for i, rule in enumerate(absolute):
             if not _applies(rule, scene, method):

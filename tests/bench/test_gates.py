@@ -122,6 +122,24 @@ def test_failed_job_fails_every_applicable_rule():
     ]
 
 
+def test_failed_job_no_rule_covers_still_fails():
+    """A scene with no absolute gate, no baseline: its failed job fails the gate."""
+    rows = [
+        row("trajectory.registered_fraction", 1.0, status="failed"),
+        row("cost.total_s", 1.0, seed=1),
+    ]
+    rules = [AbsoluteRule("surface.panorama_coverage", min=0.8, scene="other")]
+    relative = [RelativeRule("trajectory.ate_rmse_sim3", max_increase=0.1)]
+    (o,) = evaluate(rows, rules, relative)  # no baseline: the relative rule does not apply
+    assert (o.rule, o.seed, o.metric, o.passed, o.reason) == (
+        "status",
+        0,
+        "status",
+        False,
+        "job failed",
+    )
+
+
 def test_one_failed_row_fails_the_whole_job():
     rows = [row("fit.diameter_error", 0.001), row("fit.axis_angle_error", 0.01, status="failed")]
     o = single(evaluate(rows, [AbsoluteRule("fit.diameter_error", max=0.01)], []))
