@@ -605,12 +605,20 @@ def history(
     from rich.table import Table
 
     try:
+        from .gates import is_known_metric
         from .history import History
 
         if not db.is_file():
             raise InputError(f"{db}: no results history here")
-        with History(db) as hist:
+        if export is not None and not export.parent.is_dir():
+            raise InputError(f"--export {export}: folder {export.parent} does not exist")
+        with History(db, create=False) as hist:
             if metric:
+                if not is_known_metric(metric) and not hist.metric_over_time(metric, None, None):
+                    raise InputError(
+                        f"--metric {metric}: no such metric in {db} nor in the catalogue "
+                        "(docs/metrics.md)"
+                    )
                 table = Table(title=f"{metric} over time")
                 for col in ("sweep", "started", "scene", "method", "seed", "commit", "value"):
                     table.add_column(col)
@@ -685,7 +693,7 @@ def gate(
 
         if not db.is_file():
             raise InputError(f"{db}: no results history here")
-        with History(db) as hist:
+        with History(db, create=False) as hist:
             rows = _rows_of(hist, _sweep_id(hist, sweep_name, db))
         if not rows:
             raise InputError(f"{db}: the sweep has no results to gate")

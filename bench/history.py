@@ -138,8 +138,11 @@ class History:
     run concurrently with a writer thanks to WAL.
     """
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, create: bool = True) -> None:
+        """`create=False` (readers: history, gate, report): a file without our schema
+        (empty, 0 bytes) is refused instead of having one written into it."""
         self.path = Path(path)
+        self.create = create
         if not self.path.parent.is_dir():
             raise HistoryError(f"{self.path}: folder {self.path.parent} does not exist")
         try:
@@ -166,6 +169,8 @@ class History:
         # Identify the file before changing anything in it: a foreign SQLite file must not
         # have its journal mode switched by a refused open.
         version = self._schema_version()
+        if version == 0 and not self.create:
+            raise HistoryError(f"{self.path}: not a results history (empty: no BoreBench tables)")
         self._refuse_newer(version)
         mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
         if str(mode).lower() != "wal":

@@ -140,7 +140,7 @@ def build_report(
     # History() would create an empty database where none exists: refuse first.
     if not history_path.is_file():
         raise ReportError(f"{history_path}: no such results history")
-    with History(history_path) as hist:
+    with History(history_path, create=False) as hist:
         sweep_id = _sweep_id(hist, history_path, sweep)
         info = _sweep_info(hist, sweep_id)
         jobs = sorted(hist.jobs(sweep_id), key=_job_order)

@@ -504,3 +504,38 @@ def test_export_unknown_format_or_sweep_refused(db: History, tmp_path: Path):
         db.export(999, tmp_path / "x.csv", "csv")
     assert not (tmp_path / "x.xlsx").exists()
     assert not (tmp_path / "x.csv").exists()
+
+
+def test_readers_refuse_an_empty_file_and_leave_it_empty(tmp_path: Path):
+    """history / gate / report open with create=False: a 0-byte file gets no schema."""
+    empty = tmp_path / "results.sqlite"
+    empty.write_bytes(b"")
+    with pytest.raises(HistoryError, match="not a results history"):
+        History(empty, create=False)
+    assert empty.stat().st_size == 0
+
+
+def test_history_cli_one_line_errors(tmp_path: Path):
+    """`borebench history`: a 0-byte file, an unknown --metric, --export into a missing
+    folder are one-line errors (exit 1) that change nothing."""
+    import subprocess
+    import sys
+
+    exe = str(Path(sys.executable).with_name("borebench"))
+    empty = tmp_path / "empty.sqlite"
+    empty.write_bytes(b"")
+    path = tmp_path / "results.sqlite"
+    with History(path) as h:
+        h.record_job(
+            h.start_sweep("s", {}), job("copper/colmap/1"), scores(("ate_rmse", 0.01, "m"))
+        )
+    cases = [
+        ([str(empty)], "not a results history"),
+        ([str(path), "--metric", "banana"], "--metric banana"),
+        ([str(path), "--export", str(tmp_path / "no" / "x.csv")], "does not exist"),
+    ]
+    for args, message in cases:
+        result = subprocess.run([exe, "history", *args], capture_output=True, text=True)
+        assert result.returncode == 1, (args, result.stdout)
+        assert len(result.stderr.strip().splitlines()) == 1 and message in result.stderr, args
+    assert empty.stat().st_size == 0 and not (tmp_path / "no").exists()
