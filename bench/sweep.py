@@ -31,6 +31,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from formats.errors import BoreBenchError
 from formats.layout import RUN
+from formats.names import folder_name
 from formats.versions import git_commit
 
 log = logging.getLogger(__name__)
@@ -201,7 +202,8 @@ def dataset_dir(cache: Path, job: Job) -> tuple[Path, str, str]:
         resolution=tuple(int(v) for v in res.split("x")) if res else None,
     )
     digest = spec.spec_hash()
-    return cache / f"{spec.name}-{digest}", digest, spec.name
+    name = folder_name(spec.name)  # a scene's name is free text, never a path
+    return cache / f"{name}-{digest}", digest, name
 
 
 def _render_args(job: Job, out: Path) -> list[str]:
@@ -243,18 +245,16 @@ def run_job(job: Job, sweep_dir: str) -> dict[str, Any]:
     with _locked(root / "datasets" / f".{dataset.name}.lock"):
         if not (dataset / "metadata.json").is_file():
             ok, reason, killed = _step(_render_args(job, dataset), deadline, log_file)
-    if ok:
-        ok, reason, killed = _step(
-            reconstruct_args(job, dataset, run),
-            deadline,
-            log_file,
-        )
     scores = None
-    if ok:
-        ok, reason, killed = _step(["score", str(dataset), str(run)], deadline, log_file)
+    # Two sweeps on one folder share run folders: one job at a time in each.
+    with _locked(run.parent / f".{run.name}.lock"):
         if ok:
-            scores = json.loads((run / RUN.scores).read_text())
-    run_json = _read_json(run / RUN.run)
+            ok, reason, killed = _step(reconstruct_args(job, dataset, run), deadline, log_file)
+        if ok:
+            ok, reason, killed = _step(["score", str(dataset), str(run)], deadline, log_file)
+            if ok:
+                scores = json.loads((run / RUN.scores).read_text())
+        run_json = _read_json(run / RUN.run)
     if ok and run_json.get("status") != "complete":
         ok, reason = False, f"run {run_json.get('status')}: {run_json.get('reason')}"
     record.update(

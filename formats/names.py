@@ -36,3 +36,11 @@ def number_in_name(name: str) -> int | None:
     (`img_0042.jpg` → 42), None if it has none."""
     numbers = re.findall(r"\d+", Path(name).stem)
     return int(numbers[-1]) if numbers else None
+
+
+def folder_name(text: str, limit: int = 64) -> str:
+    """A single, harmless path component from a free-form name (a scene's `name`): only
+    letters, digits, '.', '_' and '-', no leading dot, at most `limit` characters; so
+    "/somewhere/else" or "../../x" cannot lead a sweep's folders outside it."""
+    safe = re.sub(r"[^A-Za-z0-9._-]+", "_", text).lstrip("._")[:limit]
+    return safe or "scene"

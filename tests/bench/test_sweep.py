@@ -166,3 +166,22 @@ def test_a_job_past_its_deadline_is_recorded_as_timed_out(tmp_path):
         (job,) = history.jobs(history.find_sweep("t"))
     assert job["status"] == "failed" and "timed out" in job["reason"]
     assert job["attempts"] == 1  # a timeout would only repeat: not retried
+
+
+@pytest.mark.parametrize("name", ["/somewhere/else", "../../x", "a/b c", ".hidden", "é/.."])
+def test_a_scenes_name_cannot_lead_folders_outside_the_sweep(tmp_path, name):
+    """The dataset cache and run folders take a sanitised scene name: one harmless
+    component inside the sweep folder, whatever the TOML's `name` says."""
+    from bench.sweep import Job, dataset_dir
+
+    text = (SCENES_DIR / "tiny.toml").read_text()
+    lines = [
+        f"name = {name!r}".replace("'", '"') if ln.startswith("name =") else ln
+        for ln in text.splitlines()
+    ]
+    scene = write(tmp_path / "scene.toml", "\n".join(lines) + "\n")
+    cache = tmp_path / "sweep" / "datasets"
+    folder, digest, safe = dataset_dir(cache, Job(str(scene), "videoscope-unwrap", 0))
+    assert folder.parent == cache and folder.name == f"{safe}-{digest}"
+    assert "/" not in safe and not safe.startswith(".") and ".." not in safe.split("_")
+    assert folder.resolve().is_relative_to(cache.resolve())
