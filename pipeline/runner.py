@@ -208,7 +208,17 @@ def reconstruct(
     except (RunFailed, InputError) as exc:
         record.update(status="failed", reason=str(exc))
         log.info("run failed: %s", exc)
+    except BaseException as exc:
+        # A bug, Ctrl-C, a killed worker's exception: run.json still ends as failed (never
+        # "running", which reads as a run in progress), then the exception goes on.
+        record.update(status="failed", reason=f"interrupted: {type(exc).__name__}: {exc}")
+        _finish(out, record, timings)
+        raise
+    _finish(out, record, timings)
+    return RunResult(out, record["status"], record.get("reason"), timings)
+
+
+def _finish(out: Path, record: dict[str, Any], timings: dict[str, float]) -> None:
     timings["total"] = sum(v for k, v in timings.items() if k != "total")
     record["peak_rss_bytes"] = peak_rss_bytes()
     write_json(out / RUN.run, record)
-    return RunResult(out, record["status"], record.get("reason"), timings)

@@ -190,3 +190,34 @@ def test_classic_is_videoscope_unwrap_with_003s_opencv_sfm_in_place_of_pycolmaps
     assert steps["classic_sfm"].conf.ratio == 0.7
     with pytest.raises(InputError, match="classic_sfm.ratio: Input should be less than 1"):
         runner.plan("classic", {"classic_sfm": {"ratio": 1.5}})
+
+
+@pytest.mark.parametrize("error", ["RuntimeError('a bug')", "KeyboardInterrupt()"])
+def test_an_unexpected_error_still_ends_run_json_as_failed(
+    tiny_dataset, tmp_path, monkeypatch, error
+):
+    """A bug in a stage or Ctrl-C: the exception goes on, but run.json says "failed" with
+    what happened, never "running" (which reads as a run in progress)."""
+    name = "borebench_boom_" + error.split("(")[0].lower()  # one module per case
+    package = tmp_path / name
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    stage_text = EXAMPLE_STAGE.replace('NAME = "brightness"', 'NAME = "boom"').replace(
+        "    means = {", f"    raise {error}\n    means = {{"
+    )
+    (package / "boom.py").write_text(textwrap.dedent(stage_text))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setitem(
+        METHODS,
+        "boom",
+        Method(
+            "a test: a stage that raises",
+            (Step("frames", "videoscope"), Step(f"{name}.boom", "green")),
+        ),
+    )
+    expected = RuntimeError if error.startswith("Runtime") else KeyboardInterrupt
+    with pytest.raises(expected):
+        runner.reconstruct(tiny_dataset, "boom", tmp_path / "run")
+    record = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert record["status"] == "failed" and record["reason"].startswith("interrupted: ")
+    assert expected.__name__ in record["reason"] and "frames" in record["timings_s"]
