@@ -279,8 +279,10 @@ class RingConf:
     carries at half resolution, and a stripe a pixel or two wide sampled between pixels
     locks its centre to the grid, the same bias on a line in every frame; smoothed it is
     band-limited (stainless-80mm single lines 0.20 → 0.06 px median against the truth;
-    0: none); edge_ratio: a gap (hole, slot) is widened over the lines next to it whose
-    stripe is below edge_ratio × its usual height (`trim_gap_edges`; 0: none).
+    0: none), keeping the sharp centres' median offset over ±bias_lines (on oval-150mm's
+    obliquely seen stripe smoothing alone moved the centres 0.35 px inward); edge_ratio:
+    a gap (hole, slot) is widened over the lines next to it whose stripe is below
+    edge_ratio × its usual height (`trim_gap_edges`; 0: none).
     """
 
     weights: tuple[float, float, float] = (1.0, -0.5, -0.5)
@@ -295,6 +297,7 @@ class RingConf:
     vote_ratio: float = 0.5
     vote_lines: int = 90
     blur_px: float = 1.5
+    bias_lines: int = 15
     edge_ratio: float = 0.2
 
 
@@ -453,7 +456,8 @@ def smooth_centres(
     contrast: np.ndarray, scan: RadialScan, index: np.ndarray, radius: np.ndarray, conf: RingConf
 ) -> np.ndarray:
     """The stripe's radius on the lines it was found on (`radius`, NaN: none), re-centred
-    on the contrast smoothed by blur_px (Steger), except within the smoothing's reach of
+    on the contrast smoothed by blur_px (Steger) plus the local median of the sharp
+    centres' offset from those (±bias_lines), except within the smoothing's reach of
     a gap, where the smoothed stripe leans away from the missing light and the sharp
     centre is kept. Lines whose smoothed stripe is fainter than min_contrast (a speck of
     stray light, sharp but small) are dropped."""
@@ -463,9 +467,10 @@ def smooth_centres(
     wide = conf.max_width_px + 2.4 * conf.blur_px
     pos, height, _ = subpixel_peaks(lines, index, half, wide / step)
     fine = scan.radii[0] + pos * step
-    # A ring of radius r blurred by σ peaks σ²/2r inside it (the Bessel factor of a
-    # blurred circle); the ring's curvature about the scan origin stands in for its own.
-    fine = fine + conf.blur_px**2 / (2 * np.maximum(fine, 1.0))
+    # Smoothing moves the centre of a lopsided stripe (a wall seen obliquely stretches
+    # one flank; a blurred ring also peaks inside itself): the sharp centres' local median
+    # offset is put back, so only their line-to-line scatter is taken out.
+    fine = fine + circular_running_median(radius - fine, min(conf.bias_lines, len(radius) // 3))
     gap = ~np.isfinite(radius)
     reach = 2.5 * conf.blur_px  # px along the ring
     ring_px = np.nanmedian(radius) * (2 * np.pi / len(radius)) if (~gap).any() else 1.0

@@ -435,5 +435,29 @@ def test_smoothed_centres_take_out_the_video_chroma_bias(tmp_path):
         assert np.isfinite(r).mean() > 0.99
         err[blur] = np.abs(r - radius_at(scan.phi))[np.isfinite(r)]
     sharp, smooth = err[0.0], err[RingConf().blur_px]
-    assert np.percentile(smooth, 95) < 0.7 * np.percentile(sharp, 95)
-    assert np.median(smooth) < np.median(sharp) and np.median(smooth) < 0.04
+    assert np.percentile(smooth, 95) < 0.9 * np.percentile(sharp, 95)
+    assert np.median(smooth) < 0.8 * np.median(sharp) and np.median(smooth) < 0.04
+
+
+def test_smoothing_does_not_move_a_lopsided_stripe():
+    """A stripe with a long inner flank (a wall seen obliquely): smoothing alone would
+    pull its centre inward; the sharp centres' local offset is kept, so the smoothed
+    centres are where the sharp ones are on average."""
+    radius_at = circle_radius((323.3, 237.9), 130.0)
+    rng = np.random.default_rng(4)
+    v, u = np.mgrid[0:H, 0:W] + 0.5
+    r = np.hypot(u - 320, v - 240)
+    rc = radius_at(np.mod(np.arctan2(v - 240, u - 320), 2 * np.pi))
+    stripe = 110 * np.exp(-((r - rc) ** 2) / (2 * np.where(r < rc, 1.8, 0.7) ** 2))
+    image = led_background(rng)
+    image[..., 0] += stripe
+    image[..., 1] += 0.08 * stripe
+    image = np.clip(np.round(image + rng.normal(0, 2.5, image.shape)), 0, 255).astype(np.uint8)
+    scan = radial_scan(
+        W, H, np.array([320.0, 240.0]), 1440, 0.5, band=np.tile([110.0, 150.0], (1440, 1))
+    )
+    signed = {}
+    for blur in (0.0, 1.5):
+        found = extract_ring(image, scan, replace(RingConf(), blur_px=blur))
+        signed[blur] = np.nanmedian(found - radius_at(scan.phi))
+    assert abs(signed[1.5] - signed[0.0]) < 0.02
