@@ -308,8 +308,10 @@ def contrast_image(image: np.ndarray, weights: tuple[float, float, float]) -> np
 
 
 def smoothed(contrast: np.ndarray, sigma_px: float) -> np.ndarray:
-    """The contrast image under a Gaussian of σ sigma_px."""
-    return cv2.GaussianBlur(contrast, (0, 0), sigma_px, borderType=cv2.BORDER_REPLICATE)
+    """The contrast image under a Gaussian of σ sigma_px (cut at ±2.5 σ: a third of
+    OpenCV's default ±4 σ kernel's cost)."""
+    k = 2 * math.ceil(2.5 * sigma_px) + 1
+    return cv2.GaussianBlur(contrast, (k, k), sigma_px, borderType=cv2.BORDER_REPLICATE)
 
 
 def sample_lines(contrast: np.ndarray, scan: RadialScan) -> np.ndarray:
@@ -475,9 +477,7 @@ def smooth_centres(
     reach = 2.5 * conf.blur_px  # px along the ring
     ring_px = np.nanmedian(radius) * (2 * np.pi / len(radius)) if (~gap).any() else 1.0
     lines_reach = int(np.ceil(reach / max(ring_px, 1e-6)))
-    near = np.zeros(len(radius), bool)
-    for shift in range(-lines_reach, lines_reach + 1):
-        near |= np.roll(gap, shift)
+    near = circular_windows(gap, lines_reach).any(1)
     out = np.where(near | ~np.isfinite(fine), radius, fine)
     out = np.where(np.isfinite(height) & (height < conf.min_contrast), np.nan, out)
     return np.where(gap, np.nan, out)
@@ -501,15 +501,20 @@ def trim_gap_edges(radius: np.ndarray, height: np.ndarray, floor: np.ndarray) ->
         grown |= more
 
 
+def circular_windows(values: np.ndarray, half: int) -> np.ndarray:
+    """(n, 2 half + 1) view: each value's ±half neighbours, wrapping around the circle."""
+    padded = np.concatenate([values[len(values) - half :], values, values[:half]])
+    return np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1)
+
+
 def circular_close_mean(values: np.ndarray, half: int, within: float) -> np.ndarray:
     """Mean of each value with those of its ±half neighbours (wrapping) that lie within
     `within` of it; NaN stays NaN."""
-    total, count = np.zeros(len(values)), np.zeros(len(values))
-    for shift in range(-half, half + 1):
-        other = np.roll(values, shift)
-        close = np.isfinite(other) & (np.abs(other - values) <= within)
-        total += np.where(close, other, 0.0)
-        count += close
+    windows = circular_windows(values, half)
+    with np.errstate(invalid="ignore"):
+        close = np.abs(windows - values[:, None]) <= within  # False for NaN either side
+    count = close.sum(1)
+    total = np.where(close, windows, 0.0).sum(1)
     return np.where(count > 0, total / np.maximum(count, 1), np.nan)
 
 
