@@ -50,23 +50,30 @@ def main(conf, inputs, out_dir):
 '''
 
 
+def install_method(tmp_path, monkeypatch, method, package, module, text, about) -> str:
+    """A stage module `package.module` from `text` and a method running frames → it."""
+    folder = tmp_path / package
+    folder.mkdir()
+    (folder / "__init__.py").write_text("")
+    (folder / f"{module}.py").write_text(textwrap.dedent(text))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    steps = (Step("frames", "videoscope"), Step(f"{package}.{module}", "green"))
+    monkeypatch.setitem(METHODS, method, Method(about, steps))
+    return method
+
+
 @pytest.fixture
 def example_method(tmp_path, monkeypatch):
     """One entry in METHODS and one new stage module: all a new method needs."""
-    package = tmp_path / "borebench_example"
-    package.mkdir()
-    (package / "__init__.py").write_text("")
-    (package / "brightness.py").write_text(textwrap.dedent(EXAMPLE_STAGE))
-    monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.setitem(
-        METHODS,
+    return install_method(
+        tmp_path,
+        monkeypatch,
         "example",
-        Method(
-            "a test: frames and their brightness",
-            (Step("frames", "videoscope"), Step("borebench_example.brightness", "green")),
-        ),
+        "borebench_example",
+        "brightness",
+        EXAMPLE_STAGE,
+        "a test: frames and their brightness",
     )
-    return "example"
 
 
 def test_a_method_is_one_entry_and_its_new_stage_module(tiny_dataset, tmp_path, example_method):
@@ -198,23 +205,12 @@ def test_an_unexpected_error_still_ends_run_json_as_failed(
 ):
     """A bug in a stage or Ctrl-C: the exception goes on, but run.json says "failed" with
     what happened, never "running" (which reads as a run in progress)."""
-    name = "borebench_boom_" + error.split("(")[0].lower()  # one module per case
-    package = tmp_path / name
-    package.mkdir()
-    (package / "__init__.py").write_text("")
+    package = "borebench_boom_" + error.split("(")[0].lower()  # one module per case
     stage_text = EXAMPLE_STAGE.replace('NAME = "brightness"', 'NAME = "boom"').replace(
         "    means = {", f"    raise {error}\n    means = {{"
     )
-    (package / "boom.py").write_text(textwrap.dedent(stage_text))
-    monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.setitem(
-        METHODS,
-        "boom",
-        Method(
-            "a test: a stage that raises",
-            (Step("frames", "videoscope"), Step(f"{name}.boom", "green")),
-        ),
-    )
+    text, about = stage_text, "a test: a stage that raises"
+    install_method(tmp_path, monkeypatch, "boom", package, "boom", text, about)
     expected = RuntimeError if error.startswith("Runtime") else KeyboardInterrupt
     with pytest.raises(expected):
         runner.reconstruct(tiny_dataset, "boom", tmp_path / "run")
