@@ -326,8 +326,7 @@ def circular_running_median(values: np.ndarray, half: int) -> np.ndarray:
     window holds no number)."""
     if half <= 0:
         return values.copy()
-    padded = np.concatenate([values[-half:], values, values[:half]])
-    windows = np.sort(np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1), axis=1)
+    windows = np.sort(circular_windows(values, half), axis=1)
     n = np.isfinite(windows).sum(1)  # NaNs sort last
     lo = np.clip((n - 1) // 2, 0, None)
     hi = np.clip(n // 2, 0, None)
@@ -487,8 +486,9 @@ def trim_gap_edges(radius: np.ndarray, height: np.ndarray, floor: np.ndarray) ->
     """Widen every gap of `radius` (NaN runs, wrapping) over the neighbouring lines whose
     stripe is lower than `floor` (K,): a line that grazes a hole's edge still sees part of
     the stripe's blurred footprint, so without this a hole measures a line or two short
-    at each edge; with floor at half the stripe's usual height the gap ends where half
-    the light is gone (stainless-80mm: the 10 and 12 mm holes 0.26 mm short before)."""
+    at each edge; extract_ring's floor is edge_ratio (0.2) × the stripe's usual height,
+    chosen on stainless-80mm (without: the 12 mm hole 0.2–0.3 mm short; at 0.5 every
+    defect 0.4–3 mm long)."""
     gap = ~np.isfinite(radius)
     if not gap.any() or gap.all():
         return radius
