@@ -41,7 +41,8 @@ DISPLACEMENT_WINDOW = (
     "48 px patches every 32 px, 1 mm contrast normalisation, median of 3 × 3 patches, "
     "best global (s, θ) shift removed"
 )
-ALIGNED = "after the Sim(3) of the camera centres and ICP at τ"
+ALIGNED = "after the Sim(3) of the camera poses (centres and orientations) and ICP at τ"
+UNREFINED = "after the Sim(3) of the camera poses (centres and orientations), no ICP"
 CAMERA_GRID = (
     "256 samples along the longer image side; fisheyes within the largest circle about the "
     "principal point that fits the image (below 90°)"
@@ -95,22 +96,24 @@ METRICS: tuple[MetricInfo, ...] = (
         "trajectory.ate_rmse_se3",
         "m",
         "lower",
-        "RMS distance of the camera centres from the truth after the best rigid motion "
-        "(meaningful for metric trajectories only).",
+        "RMS distance of the camera centres from the truth after the best rigid motion; "
+        "only for outputs that claim metric scale.",
         window="SE(3) of the camera centres",
     ),
     _m(
         "trajectory.rpe_per_m",
         "m/m",
         "lower",
-        "RMS relative translation error per metre travelled.",
+        "RMS relative translation error per metre travelled; only for outputs that claim "
+        "metric scale.",
         window=RPE_WINDOW,
     ),
     _m(
         "trajectory.scale_error",
         "1",
         "lower",
-        "How far the scale of the Sim(3) that aligns the trajectory to the truth is from 1.",
+        "How far the scale of the Sim(3) that aligns the trajectory to the truth is from 1; "
+        "only for outputs that claim metric scale.",
     ),
     # fit
     _m(
@@ -282,6 +285,24 @@ METRICS: tuple[MetricInfo, ...] = (
         "higher",
         "Harmonic mean of precision and recall at τ.",
         window=f"{GEOMETRY_TAU}, {ALIGNED}",
+    ),
+    # the same before ICP: how much the refinement moved
+    *(
+        _m(
+            f"geometry_unrefined.{stat}",
+            unit,
+            better,
+            f"{text}, before ICP (as the camera poses align the reconstruction).",
+            window=UNREFINED if "τ" not in text else f"{GEOMETRY_TAU}, {UNREFINED}",
+        )
+        for stat, unit, better, text in (
+            ("accuracy_mean", "m", "lower", "Mean distance to the true surface"),
+            ("accuracy_median", "m", "lower", "Median distance to the true surface"),
+            ("completeness_median", "m", "lower", "Median distance of the wall to it"),
+            ("precision", "1", "higher", "Share of the reconstruction within τ"),
+            ("recall", "1", "higher", "Share of the traversed wall within τ"),
+            ("fscore", "1", "higher", "F-score at τ"),
+        )
     ),
     # laser profiles
     _m(

@@ -54,14 +54,26 @@ class Surface:
 
 def mesh_surface(vertices: np.ndarray, triangles: np.ndarray, tau: float) -> Surface:
     area = mesh_area(vertices, triangles)
-    spacing = max(tau / 4, float(np.sqrt(area / MAX_SAMPLES)))
+    # τ/2 apart: finer than Tanks and Temples' τ voxel grid, a quarter of the samples (and
+    # of the distance queries) of τ/4, the F-score within 0.005 of it on `tiny`.
+    spacing = max(tau / 2, float(np.sqrt(area / MAX_SAMPLES)))
     pts = sample_mesh(vertices, triangles, spacing)
     return Surface(pts, vertices, triangles, "mesh")
 
 
+# ICP as Tanks and Temples refines its alignment: point to point, both clouds thinned to
+# a voxel grid, coarse to fine — (voxel, correspondence distance, iterations), lengths in
+# τ — ending on the τ/2 grid. On `tiny` (950 k mesh samples) this costs ~3 s instead of
+# 93 s for the same fitness. Point-to-plane steps drifted 6–9° about the pipe's axis and
+# up to 1.5 mm along it (where a cylinder does not pull) with the fitness unchanged.
+ICP_ROUNDS = ((2.0, 4.0, 30), (1.0, 2.0, 30), (0.5, 1.0, 3))
+ICP_RELATIVE_CHANGE = 1e-5  # stop a round when fitness and RMSE change less than this
+
+
 def icp_refine(points: np.ndarray, target: np.ndarray, tau: float) -> tuple[np.ndarray, dict]:
-    """Rigid point-to-plane ICP of points onto target points (both already roughly
-    aligned), correspondences within τ; the 4×4 transform and its fitness.
+    """Rigid point-to-point ICP of points onto target points (both already roughly
+    aligned) in the rounds of ICP_ROUNDS; the 4×4 transform and its fitness at τ on the
+    last round's grid.
 
     A fit that ends with fewer correspondences within τ than it started with is refused
     (identity kept, `icp_refused` says so): on a near-cylinder, sliding along the axis and
@@ -70,32 +82,42 @@ def icp_refine(points: np.ndarray, target: np.ndarray, tau: float) -> tuple[np.n
     import open3d as o3d
 
     reg = o3d.pipelines.registration
-    src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    dst = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(target))
-    dst.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=4 * tau, max_nn=30))
+    src_all = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    dst_all = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(target))
+    move = np.eye(4)
+    for voxel, distance, iterations in ICP_ROUNDS:
+        src = src_all.voxel_down_sample(voxel * tau)
+        dst = dst_all.voxel_down_sample(voxel * tau)
+        result = reg.registration_icp(
+            src,
+            dst,
+            distance * tau,
+            move,
+            reg.TransformationEstimationPointToPoint(),
+            reg.ICPConvergenceCriteria(ICP_RELATIVE_CHANGE, ICP_RELATIVE_CHANGE, iterations),
+        )
+        move = np.asarray(result.transformation)
     start = reg.evaluate_registration(src, dst, tau, np.eye(4))
-    result = reg.registration_icp(
-        src,
-        dst,
-        tau,
-        np.eye(4),
-        reg.TransformationEstimationPointToPlane(),
-        reg.ICPConvergenceCriteria(max_iteration=50),
-    )
-    refused = result.fitness < start.fitness
-    move = np.eye(4) if refused else np.asarray(result.transformation)
+    end = reg.evaluate_registration(src, dst, tau, move)
+    refused = end.fitness < start.fitness
+    if refused:
+        move = np.eye(4)
+    kept = start if refused else end
     info = {
-        "icp_fitness": float(start.fitness if refused else result.fitness),
-        "icp_rmse_m": float(start.inlier_rmse if refused else result.inlier_rmse),
+        "icp_fitness": float(kept.fitness),
+        "icp_rmse_m": float(kept.inlier_rmse),
         "icp_start_fitness": float(start.fitness),
         "icp_rotation_deg": float(
             np.degrees(np.arccos(np.clip((np.trace(move[:3, :3]) - 1) / 2, -1, 1)))
         ),
         "icp_translation_m": float(np.linalg.norm(move[:3, 3])),
+        "icp_matrix": move.tolist(),
+        "icp_rounds": [list(r) for r in ICP_ROUNDS],
+        "icp_points": [len(src.points), len(dst.points)],
     }
     if refused:
         info["icp_refused"] = (
-            f"fitness {result.fitness:.3f} after ICP < {start.fitness:.3f} before: kept as aligned"
+            f"fitness {end.fitness:.3f} after ICP < {start.fitness:.3f} before: kept as aligned"
         )
     return move, info
 
@@ -128,21 +150,28 @@ def geometry_scores(
     sim: Similarity | None,
     tau: float,
     icp: bool = True,
+    target: np.ndarray | None = None,
 ) -> GeometryResult:
-    """geometry.* of a reconstruction: aligned by `sim` (None: as given), ICP at τ."""
+    """geometry.* of a reconstruction: aligned by `sim` (None: as given), ICP at τ onto
+    `target` (truth points along the stretch the reconstruction covers; default: the
+    wall); and geometry_unrefined.*, the same before ICP, so a user sees what the
+    refinement moved."""
     alignment = "sim3 from the trajectory" if sim is not None else "none (as given)"
+    params: dict = {"points": len(surface.points), "kind": surface.kind}
     if sim is not None:
         surface = surface.moved(sim)
-    params: dict = {"points": len(surface.points), "kind": surface.kind}
+        params["alignment_matrix"] = sim.matrix().tolist()
+    unrefined: list[Metric] = []
     if icp and len(surface.points) >= 10:
-        move, info = icp_refine(surface.points, wall, tau)
+        dev, comp = _distances(truth, surface, wall)
+        unrefined = _unrefined_metrics(dev, comp, tau, {"alignment": alignment, "tau_m": tau})
+        move, info = icp_refine(surface.points, wall if target is None else target, tau)
         surface = surface.moved(Similarity(1.0, move[:3, :3], move[:3, 3]))
         alignment += " + ICP at τ"
         params.update(info)
     params["alignment"] = alignment
-    dev = signed_deviation(surface.points, truth)
+    dev, comp = _distances(truth, surface, wall)
     acc = np.abs(dev)
-    comp = surface.distance_from(wall)
     a, g = distance_stats(acc), distance_stats(dev)
     f = fscore(acc, comp, tau)
     tau_params = {"tau_m": tau, "alignment": alignment}
@@ -169,4 +198,32 @@ def geometry_scores(
         m("geometry.recall", f["recall"], {**tau_params, "wall_points": len(wall)}),
         m("geometry.fscore", f["fscore"], tau_params),
     ]
-    return GeometryResult(metrics, wall, comp, surface.points, dev)
+    return GeometryResult(metrics + unrefined, wall, comp, surface.points, dev)
+
+
+def _distances(truth: Truth, surface: Surface, wall: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Signed deviation of the reconstruction from the truth, and the wall's distance to it."""
+    return signed_deviation(surface.points, truth), surface.distance_from(wall)
+
+
+def _unrefined_metrics(dev: np.ndarray, comp: np.ndarray, tau: float, params: dict) -> list:
+    acc = np.abs(dev)
+    f = fscore(acc, comp, tau)
+    values = {
+        "accuracy_mean": float(acc.mean()),
+        "accuracy_median": float(np.median(acc)),
+        "completeness_median": float(np.median(comp)),
+        **f,
+    }
+    return [Metric(f"geometry_unrefined.{k}", values[k], dict(params)) for k in UNREFINED]
+
+
+# geometry_unrefined.*: these statistics before ICP (bench/catalogue.py holds their text).
+UNREFINED = (
+    "accuracy_mean",
+    "accuracy_median",
+    "completeness_median",
+    "precision",
+    "recall",
+    "fscore",
+)

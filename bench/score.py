@@ -39,6 +39,7 @@ from .metrics.trajectory import (
     path_length,
     rigid_from_poses,
     rpe_per_metre,
+    sim3_from_poses,
 )
 from .outputs import Outputs, Panorama, Profiles, Reconstruction, Trajectory
 from .truth import ScoreError, Truth
@@ -71,7 +72,13 @@ class Scored:
 # --------------------------------------------------------------------------- trajectory
 
 
-def trajectory_metrics(truth: Truth, traj: Trajectory) -> tuple[list[Metric], Similarity | None]:
+def trajectory_metrics(
+    truth: Truth, traj: Trajectory, metric: bool = True
+) -> tuple[list[Metric], Similarity | None]:
+    """trajectory.*, and the Sim(3) that brings the outputs onto the truth for everything
+    else: from the camera centres and orientations (`sim3_from_poses`). The ATE keeps the
+    field's definition (Umeyama on the centres, as evo computes it). Figures that assume
+    metric scale (SE(3) ATE, RPE per metre, scale error) only where the outputs claim it."""
     idx = traj.frames
     if len(idx) and idx.max() >= len(truth.poses):
         raise ScoreError("the trajectory's frames are not frames of this dataset's video")
@@ -85,21 +92,35 @@ def trajectory_metrics(truth: Truth, traj: Trajectory) -> tuple[list[Metric], Si
     if len(idx) < 3:
         return metrics, None
     est, gt = traj.poses, truth.poses[idx]
-    sim_err, sim = ate_rmse(est[:, :3, 3], gt[:, :3, 3], with_scale=True)
-    se_err, _ = ate_rmse(est[:, :3, 3], gt[:, :3, 3], with_scale=False)
+    sim_err, centres = ate_rmse(est[:, :3, 3], gt[:, :3, 3], with_scale=True)
+    align = sim3_from_poses(est, gt, lever=float(np.median(truth.sizes())) / 2)
+    posed = float(np.sqrt(np.mean(np.sum((align.apply(est[:, :3, 3]) - gt[:, :3, 3]) ** 2, 1))))
+    params = {
+        "alignment": "sim3 of the centres",
+        "frames": len(idx),
+        "matrix": centres.matrix().tolist(),
+        "scoring_alignment": "sim3 of the centres and orientations (sim3_from_poses)",
+        "scoring_matrix": align.matrix().tolist(),
+        "ate_rmse_scoring_alignment_m": posed,
+    }
+    metrics.append(Metric("trajectory.ate_rmse_sim3", sim_err, params))
+    if not metric:
+        log.info("trajectory without metric scale: no SE(3) ATE, RPE per metre or scale error")
+        return metrics, align
+    se_err, rigid = ate_rmse(est[:, :3, 3], gt[:, :3, 3], with_scale=False)
     length = float(path_length(gt[:, :3, 3])[-1])
     segment = min(1.0, catalogue.RPE_SEGMENT_FRACTION * length)
+    se_params = {"alignment": "se3", "frames": len(idx), "matrix": rigid.matrix().tolist()}
     metrics += [
-        Metric("trajectory.ate_rmse_sim3", sim_err, {"alignment": "sim3", "frames": len(idx)}),
-        Metric("trajectory.ate_rmse_se3", se_err, {"alignment": "se3", "frames": len(idx)}),
+        Metric("trajectory.ate_rmse_se3", se_err, se_params),
         Metric("trajectory.rpe_per_m", rpe_per_metre(est, gt, segment), {"segment_m": segment}),
         Metric(
             "trajectory.scale_error",
-            abs(sim.scale - 1.0),
-            {"sim3_scale": sim.scale, "path_length_m": length},
+            abs(centres.scale - 1.0),
+            {"sim3_scale": centres.scale, "path_length_m": length},
         ),
     ]
-    return metrics, sim
+    return metrics, align
 
 
 # --------------------------------------------------------------------------- fit
@@ -194,19 +215,34 @@ def mesh_metrics(
     return metrics
 
 
+def reach(truth: Truth, points: np.ndarray, tau: float) -> tuple[float, float]:
+    """The stretch of pipe (s) that aligned reconstruction points lie along, widened by 2τ:
+    ICP's target. Cropped to the traversed wall instead, the target pulls a
+    reconstruction that reaches beyond it (a forward-looking camera sees ahead of its last
+    pose) back along the unobserved axis: on `tiny`, ICP slid the mesh 1.7 mm and rolled
+    it 10° to put more of it over the cropped wall."""
+    step = max(1, len(points) // 20_000)
+    s = truth.project_to_centreline(points[::step])
+    lo, hi = np.percentile(s, [0.5, 99.5]) if len(s) else (0.0, 0.0)
+    first, last = float(truth.centreline["s"][0]), float(truth.centreline["s"][-1])
+    return max(first, float(lo) - 2 * tau), min(last, float(hi) + 2 * tau)
+
+
 def geometry_metrics(
     truth: Truth, recon: Reconstruction, sim: Similarity | None, metric: bool, s_range
 ) -> tuple[list[Metric], GeometryResult]:
     """geometry.*: the reconstruction aligned by `sim` (None: as given), ICP at τ."""
     tau = truth.tolerance()
     if recon.triangles is not None:
-        # Sampled at τ/4 in metres: in its own units, τ/4 over its scale where it has none.
+        # Sampled at τ/2 in metres: in its own units, τ/2 over its scale where it has none.
         own_tau = tau if metric or sim is None else tau / sim.scale
         surface = mesh_surface(recon.vertices, recon.triangles, own_tau)
     else:
         surface = Surface(recon.vertices, kind=recon.kind)
     wall = truth_wall_points(truth, *s_range, spacing=tau / 2)
-    result = geometry_scores(truth, surface, wall, sim, tau)
+    moved = surface.points if sim is None else sim.apply(surface.points)
+    target = truth_wall_points(truth, *reach(truth, moved, tau), spacing=tau / 2)
+    result = geometry_scores(truth, surface, wall, sim, tau, target=target)
     for m in result.metrics:
         m.params["source"] = recon.source
     return result.metrics, result
@@ -555,7 +591,7 @@ def score(truth: Truth, outputs: Outputs, floor: Panorama | str | None = None) -
     metrics: list[Metric] = []
     sim, aligned = None, outputs.trajectory is None  # nothing to align by: as given
     if outputs.trajectory is not None:
-        found, sim = trajectory_metrics(truth, outputs.trajectory)
+        found, sim = trajectory_metrics(truth, outputs.trajectory, outputs.metric)
         metrics += found
         aligned = sim is not None
         if sim is None:

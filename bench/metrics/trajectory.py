@@ -21,6 +21,17 @@ class Similarity:
     def apply_rotation(self, r: np.ndarray) -> np.ndarray:
         return self.rotation @ r
 
+    def matrix(self) -> np.ndarray:
+        """The 4 × 4 matrix [s R | t] (row-major), as scores.json records it."""
+        m = np.eye(4)
+        m[:3, :3], m[:3, 3] = self.scale * self.rotation, self.translation
+        return m
+
+    def then(self, move: np.ndarray) -> Similarity:
+        """This similarity followed by the rigid 4 × 4 `move` (an ICP refinement)."""
+        r, t = move[:3, :3], move[:3, 3]
+        return Similarity(self.scale, r @ self.rotation, r @ self.translation + t)
+
 
 def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool = True) -> Similarity:
     """Least-squares similarity (or rigid transform) taking src points (N, 3) onto dst."""
@@ -38,6 +49,31 @@ def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool = True) -> Simila
     var = (a**2).sum() / len(src)
     scale = float(np.trace(np.diag(d) @ sign) / var) if with_scale else 1.0
     return Similarity(scale, rot, mu_d - scale * rot @ mu_s)
+
+
+def sim3_from_poses(est_poses: np.ndarray, true_poses: np.ndarray, lever: float) -> Similarity:
+    """The similarity taking estimated world_from_cam poses onto the truth's, from the
+    centres and the orientations: Umeyama over each camera centre and the tips of its
+    three axes, `lever` metres long in the truth (lever / s in the estimate, s the
+    centres' scale). In a straight pipe the centres are nearly collinear and leave the
+    roll about the pipe's axis free (11° on `tiny`); the axes fix it, weighted as a turn
+    matters at `lever` (the pipe's radius: where the wall is). Falls back to scale 1
+    where the centres do not spread (a probe that did not move)."""
+    est_poses, true_poses = np.asarray(est_poses, float), np.asarray(true_poses, float)
+    c_est, c_true = est_poses[:, :3, 3], true_poses[:, :3, 3]
+    spread = float(((c_est - c_est.mean(0)) ** 2).sum(1).mean())
+    scale = umeyama(c_est, c_true, with_scale=True).scale if spread > 0 else 1.0
+    if not np.isfinite(scale) or scale <= 0:
+        scale = 1.0
+
+    def with_axes(poses: np.ndarray, length: float) -> np.ndarray:
+        tips = poses[:, :3, 3][:, None, :] + length * np.swapaxes(poses[:, :3, :3], 1, 2)
+        return np.concatenate([poses[:, :3, 3], tips.reshape(-1, 3)])
+
+    src, dst = with_axes(est_poses, lever / scale), with_axes(true_poses, lever)
+    rot = umeyama(src, dst, with_scale=False).rotation
+    t = (dst - scale * src @ rot.T).mean(0)
+    return Similarity(scale, rot, t)
 
 
 def ate_rmse(estimate: np.ndarray, truth: np.ndarray, with_scale: bool) -> tuple[float, Similarity]:

@@ -89,8 +89,14 @@ def test_tum_with_noise_and_a_similarity_scores_the_noise(tmp_path, truth):
     assert v["trajectory.registered_fraction"] == 1.0
     # RMSE of 3-D noise after fitting 7 parameters to 20 centres: about √3 σ √(1 - 7/60)
     assert v["trajectory.ate_rmse_sim3"] == pytest.approx(math.sqrt(3) * noise, rel=0.35)
-    assert params(scores, "trajectory.scale_error")["sim3_scale"] == pytest.approx(1 / S, rel=1e-2)
+    sim3 = np.array(params(scores, "trajectory.ate_rmse_sim3")["matrix"])
+    assert np.linalg.det(sim3[:3, :3]) ** (1 / 3) == pytest.approx(1 / S, rel=1e-2)
+    # No metric scale claimed: no SE(3) figures (they would measure the tool's units).
+    assert not {"trajectory.ate_rmse_se3", "trajectory.rpe_per_m", "trajectory.scale_error"} & set(v)
+    tum = write_tum(tmp_path / "t.tum", times, poses)
+    v = values(score_files(TINY, trajectory=tum, metric=True)[0])
     assert v["trajectory.ate_rmse_se3"] > 10 * v["trajectory.ate_rmse_sim3"]  # scale is wrong
+    assert v["trajectory.scale_error"] == pytest.approx(abs(1 / S - 1), rel=0.05)
     # Half the frames registered: the fraction is of the video's frames.
     half = write_tum(tmp_path / "half.tum", times[::2], poses[::2])
     v = values(score_external(TINY, trajectory=half))
@@ -100,7 +106,7 @@ def test_tum_with_noise_and_a_similarity_scores_the_noise(tmp_path, truth):
 def test_colmap_model_of_the_true_poses_scores_zero(tmp_path, truth):
     import pycolmap
 
-    v = values(score_external(TINY, trajectory=TINY / "truth" / "model"))
+    v = values(score_files(TINY, trajectory=TINY / "truth" / "model", metric=True)[0])
     assert v["trajectory.registered_fraction"] == 1.0
     assert v["trajectory.ate_rmse_sim3"] < 1e-8 and v["trajectory.ate_rmse_se3"] < 1e-8
     # A text model whose images are named otherwise, with four frames not registered.
@@ -157,10 +163,13 @@ def test_cloud_on_the_truth_surface_and_shifted_by_2_mm(tmp_path, truth, wall_cl
 
     shifted = write_cloud(tmp_path / "in.ply", inward(truth, wall_cloud, 2e-3))
     v = values(score_external(TINY, cloud=shifted))
-    assert v["geometry.accuracy_median"] == pytest.approx(2e-3, abs=2e-5)
-    assert v["geometry.accuracy_mean"] == pytest.approx(2e-3, abs=1e-4)
-    assert v["geometry.precision"] < 0.05 and v["geometry.fscore"] < 0.05  # 2 mm > τ = 0.2 mm
-    assert v["geometry.deviation_mean"] == pytest.approx(-2e-3, abs=1e-4)  # inside the wall
+    assert v["geometry_unrefined.accuracy_median"] == pytest.approx(2e-3, abs=2e-5)
+    assert v["geometry_unrefined.accuracy_mean"] == pytest.approx(2e-3, abs=1e-4)
+    # 10 τ off: ICP's coarsest round reaches 4 τ, so it pulls some of the way, not onto it.
+    assert 2e-3 - 4 * tau < v["geometry.accuracy_median"] <= 2e-3 + 2e-5
+    unrefined = v["geometry_unrefined.precision"], v["geometry_unrefined.fscore"]
+    assert max(unrefined) < 0.05  # 2 mm > τ = 0.2 mm
+    assert v["geometry.deviation_mean"] < -2e-3 + 4 * tau  # still inside the wall
 
 
 def test_cloud_in_the_tool_frame_is_aligned_by_its_trajectory(tmp_path, truth, wall_cloud):
@@ -250,7 +259,7 @@ def test_export_tum_round_trips(tmp_path):
     out = export_dataset(TINY, "tum", tmp_path / "t")
     tum = out / "trajectory.tum"
     assert tum.read_bytes() == (TINY / "truth" / "trajectory.tum").read_bytes()
-    v = values(score_external(TINY, trajectory=tum))
+    v = values(score_files(TINY, trajectory=tum, metric=True)[0])
     assert v["trajectory.registered_fraction"] == 1.0 and v["trajectory.ate_rmse_se3"] < 1e-8
 
 

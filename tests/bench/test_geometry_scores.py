@@ -55,7 +55,10 @@ def test_tolerance_is_one_percent_of_the_bore(truth):
 def test_the_truth_itself_scores_perfectly(truth, setup, samples):
     tau, _, wall, v, t = setup
     v_ = values(geometry_scores(truth, Surface(samples, v, t, "mesh"), wall, None, tau))
-    assert v_["geometry.accuracy_p95"] < 1e-6 and v_["geometry.completeness_mean"] < 1e-6
+    assert v_["geometry_unrefined.accuracy_mean"] < 1e-7
+    assert v_["geometry_unrefined.fscore"] == pytest.approx(1.0)
+    # Point-to-point ICP between two samplings of one surface moves by a few µm at most.
+    assert v_["geometry.accuracy_p95"] < 0.01 * tau and v_["geometry.completeness_mean"] < 1e-6
     assert v_["geometry.fscore"] == pytest.approx(1.0)
 
 
@@ -127,7 +130,7 @@ def test_icp_never_ends_with_fewer_correspondences_than_it_started_with():
     keeps at least the correspondences within τ of the alignment it was given."""
     import open3d as o3d
 
-    from bench.geometry import icp_refine
+    from bench.geometry import ICP_ROUNDS, icp_refine
 
     rng = np.random.default_rng(3)
     r, tau = 0.01, 0.0002
@@ -140,6 +143,9 @@ def test_icp_never_ends_with_fewer_correspondences_than_it_started_with():
     move, info = icp_refine(points, target, tau)
     src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     dst = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(target))
+    # On the grid ICP ends on (its last round's voxels), where icp_fitness is measured.
+    voxel = ICP_ROUNDS[-1][0] * tau
+    src, dst = src.voxel_down_sample(voxel), dst.voxel_down_sample(voxel)
     after = o3d.pipelines.registration.evaluate_registration(src, dst, tau, move)
     assert after.fitness >= info["icp_start_fitness"] - 1e-9
     assert info["icp_fitness"] == pytest.approx(after.fitness, abs=1e-9)
