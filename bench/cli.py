@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import logging
 import sys
 from pathlib import Path
@@ -24,6 +23,13 @@ from formats.errors import BoreBenchError, InputError
 
 from . import catalogue
 
+
+def stage_overrides(items: list[str]) -> dict[str, dict]:
+    from pipeline.runner import parse_changes
+
+    return parse_changes(items)
+
+
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
@@ -40,6 +46,21 @@ def _startup() -> None:
     from .sweep import die_with_parent
 
     die_with_parent()
+    _terminate_as_interrupt()
+
+
+def _terminate_as_interrupt() -> None:
+    """SIGTERM ends a command as Ctrl-C does (run.json marked failed, a render's partial
+    frames kept for the resume, a sweep's cluster closed), instead of the native stack
+    dump of glog's handler, which pycolmap installs on import (so this runs after it)."""
+    import signal
+    import threading
+
+    def interrupt(signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt(f"{signal.Signals(signum).name}")
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, interrupt)
 
 
 # Errors a user can cause and fix: shown as one line, exit code 1.
@@ -56,6 +77,7 @@ def _setup_logging(verbose: bool) -> None:
         format="%(message)s",
         handlers=[RichHandler(console=err_console, show_path=False, show_time=False)],
     )
+    _terminate_as_interrupt()
 
 
 def _fail(exc: BaseException) -> None:
@@ -186,22 +208,6 @@ def reconstruct(
     if result.status != "complete":
         err_console.print(f"[bold red]run failed:[/] {result.reason}", soft_wrap=True)
         raise typer.Exit(code=1)
-
-
-def stage_overrides(items: list[str]) -> dict[str, dict]:
-    """--set STAGE.KEY=VALUE items as the runner's changes (type-checked there)."""
-    out: dict[str, dict] = {}
-    for item in items:
-        target, eq, text = item.partition("=")
-        stage, dot, key = target.partition(".")
-        if not (eq and dot and stage and key):
-            raise InputError(f"--set {item!r}: expected STAGE.KEY=VALUE, e.g. frames.per_second=10")
-        try:
-            value = json.loads(text)
-        except json.JSONDecodeError:
-            value = text
-        out.setdefault(stage, {})[key] = value
-    return out
 
 
 def _reconstruct(dataset: Path, method: str, out: Path, overrides: dict | None = None):

@@ -91,16 +91,31 @@ def load_matrix(path: Path) -> Matrix:
             resolve_scene_path(scene)
         except SpecError as exc:
             raise SweepError(f"{path}: scenes[{i}]: {exc}") from None
-    for scene in matrix.set:
-        if scene not in matrix.scenes:
-            raise SweepError(f"{path}: set.{scene}: not one of the matrix's scenes")
     for i, method in enumerate(matrix.methods):
         if method not in METHODS:
             raise SweepError(
                 f"{path}: methods[{i}]: unknown method {method!r} (methods: "
                 f"{', '.join(sorted(METHODS))})"
             )
+    for scene, items in matrix.set.items():
+        if scene not in matrix.scenes:
+            raise SweepError(f"{path}: set.{scene}: not one of the matrix's scenes")
+        check_changes(path, scene, items, matrix.methods)
     return matrix
+
+
+def check_changes(path: Path, scene: str, items: list[str], methods: list[str]) -> None:
+    """A scene's `set` entries, checked now against every method of the matrix (as each
+    job's reconstruct will apply them) rather than after its render."""
+    from formats.errors import InputError
+    from pipeline.runner import parse_changes, plan
+
+    try:
+        changes = parse_changes(items)
+        for method in methods:
+            plan(method, changes)
+    except InputError as exc:
+        raise SweepError(f"{path}: set.{scene}: {exc}") from None
 
 
 @dataclass(frozen=True)

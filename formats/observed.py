@@ -99,6 +99,12 @@ def camera_from_json(data: dict[str, Any], source: str):
         )
     except (TypeError, ValueError) as exc:
         raise InputError(f"{source}: pycolmap rejects this camera: {exc}") from None
+    bad = [i for i, p in enumerate(cam.params) if not math.isfinite(p)]
+    if bad:
+        raise InputError(
+            f"{source}: field 'params' must be finite numbers, got params[{bad[0]}] = "
+            f"{cam.params[bad[0]]}"
+        )
     if not cam.verify_params() or cam.width <= 0 or cam.height <= 0:
         n = len(pycolmap.Camera(model=data["model"], width=1, height=1).params_info.split(","))
         raise InputError(
@@ -126,8 +132,15 @@ def inspection_from_json(data: dict[str, Any], source: str) -> Inspection:
     keys = ("diameter_m",) if section == "round" else ("width_m", "height_m")
     for k in keys + ("frame_rate_hz",):
         value = data.get(k)
-        if not isinstance(value, int | float) or isinstance(value, bool) or value <= 0:
-            raise InputError(f"{source}: field {k!r} must be a positive number, got {value!r}")
+        if (
+            not isinstance(value, int | float)
+            or isinstance(value, bool)
+            or not math.isfinite(value)
+            or value <= 0
+        ):
+            raise InputError(
+                f"{source}: field {k!r} must be a positive finite number, got {value!r}"
+            )
     return Inspection(
         section=section,
         diameter=data.get("diameter_m"),

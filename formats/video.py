@@ -71,8 +71,8 @@ def count_frames(path: Path) -> int:
         return sum(1 for _ in container.decode(video=0))
 
 
-def check_video(path: Path) -> Path:
-    """The video, checked to open and decode its first frame."""
+def check_video(path: Path) -> tuple[int, int]:
+    """The video, checked to open and decode its first frame; that frame's (width, height)."""
     import av
 
     path = Path(path)
@@ -80,10 +80,10 @@ def check_video(path: Path) -> Path:
         raise InputError(f"{path}: missing (expected the inspection video)")
     try:
         with av.open(str(path)) as container:
-            next(container.decode(video=0))
+            frame = next(container.decode(video=0))
     except (av.error.FFmpegError, StopIteration, IndexError, OSError) as exc:
         raise InputError(f"{path}: not a readable video ({type(exc).__name__})") from None
-    return path
+    return frame.width, frame.height
 
 
 def _open(path: Path):

@@ -11,6 +11,7 @@ versions. An interrupted run resumes where it stopped.
 from __future__ import annotations
 
 import importlib
+import json
 import logging
 import resource
 from dataclasses import dataclass
@@ -105,6 +106,23 @@ def plan(method: str, changes: dict[str, dict[str, Any]] | None = None) -> list[
     ]
 
 
+def parse_changes(items: list[str]) -> dict[str, dict[str, Any]]:
+    """--set STAGE.KEY=VALUE items (VALUE as JSON, else text) as `plan`'s changes (which
+    type-checks them)."""
+    out: dict[str, dict[str, Any]] = {}
+    for item in items:
+        target, eq, text = item.partition("=")
+        stage, dot, key = target.partition(".")
+        if not (eq and dot and stage and key):
+            raise InputError(f"--set {item!r}: expected STAGE.KEY=VALUE, e.g. frames.per_second=10")
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError:
+            value = text
+        out.setdefault(stage, {})[key] = value
+    return out
+
+
 def method_record(method: str, steps: list[PlannedStep]) -> dict[str, Any]:
     """What run.json says of the method: its source, each step and its full conf."""
     return {
@@ -159,8 +177,14 @@ def check_observed(source: Path) -> Path:
     """The observed folder of a dataset or of real footage, its files checked (bad input
     fails here, in one line, before anything is written)."""
     observed = observed_dir(source)
-    check_video(observed / DATASET.video)
-    read_camera(observed / DATASET.camera)
+    width, height = check_video(observed / DATASET.video)
+    camera = read_camera(observed / DATASET.camera)
+    if (camera.width, camera.height) != (width, height):
+        raise InputError(
+            f"{observed / DATASET.camera}: fields 'width', 'height' are "
+            f"{camera.width}×{camera.height}, but {observed / DATASET.video} is "
+            f"{width}×{height} (the camera must be the one that filmed it)"
+        )
     read_inspection(observed / DATASET.inspection)
     return observed
 

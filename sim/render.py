@@ -154,10 +154,11 @@ def render_dataset(
     """Render `spec` into the dataset folder `out` (see DESIGN.md for its layout)."""
     out = Path(out)
     spec_hash = spec.spec_hash()
-    partial = _prepare_partial(out, spec_hash, overwrite)
+    # Refusals first (no variant, too many frames, too large an atlas): nothing written.
     variant = select_variant(variant)
+    check_budget(spec)
+    partial = _prepare_partial(out, spec_hash, overwrite)
     t0 = time.perf_counter()
-    check_budget(spec)  # too many frames or too large an atlas: refused before building
     times = frame_times(spec)
     # Refuse an impossible path before spending time on textures.
     check_clearance(spec, make_trajectory(spec, build_centreline(spec.pipe)), times)

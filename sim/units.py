@@ -7,6 +7,7 @@ error: it is the commonest way to get a pipe a thousand times too big.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Annotated
@@ -61,7 +62,10 @@ def parse_quantity(value: object, kind: str) -> float:
         raise ValueError(f"expected {_a(kind)} with a unit such as '{example}', got {value!r}")
     if q.dimensionality != ureg.Quantity(1, si_unit).dimensionality:
         raise ValueError(f"expected {_a(kind)} such as '{example}', got {value!r}")
-    return float(q.to(si_unit).magnitude)
+    magnitude = float(q.to(si_unit).magnitude)
+    if not math.isfinite(magnitude):
+        raise ValueError(f"expected a finite {kind} such as '{example}', got {value!r}")
+    return magnitude
 
 
 @dataclass(frozen=True)

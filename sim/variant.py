@@ -86,6 +86,11 @@ def select_variant(requested: str | None = None) -> str:
             raise VariantError(f"unknown Mitsuba variant {requested!r} (have {mi.variants()})")
         if requested.startswith("llvm") and llvm is None:
             raise VariantError(HOW_TO_GET_LLVM)
+        if requested.startswith("cuda") and not dr.has_backend(dr.JitBackend.CUDA):
+            raise VariantError(
+                f"--variant {requested}: this machine has no CUDA device Dr.Jit can use "
+                "(use llvm_ad_rgb, the CPU renderer, or leave --variant out)"
+            )
         if requested.startswith("scalar"):
             log.warning("scalar variant: the Python sensors run per ray, about 200x slower")
         mi.set_variant(requested)

@@ -92,7 +92,8 @@ def test_tum_with_noise_and_a_similarity_scores_the_noise(tmp_path, truth):
     sim3 = np.array(params(scores, "trajectory.ate_rmse_sim3")["matrix"])
     assert np.linalg.det(sim3[:3, :3]) ** (1 / 3) == pytest.approx(1 / S, rel=1e-2)
     # No metric scale claimed: no SE(3) figures (they would measure the tool's units).
-    assert not {"trajectory.ate_rmse_se3", "trajectory.rpe_per_m", "trajectory.scale_error"} & set(v)
+    metric_only = {"trajectory.ate_rmse_se3", "trajectory.rpe_per_m", "trajectory.scale_error"}
+    assert not metric_only & set(v)
     tum = write_tum(tmp_path / "t.tum", times, poses)
     v = values(score_files(TINY, trajectory=tum, metric=True)[0])
     assert v["trajectory.ate_rmse_se3"] > 10 * v["trajectory.ate_rmse_sim3"]  # scale is wrong
