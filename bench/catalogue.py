@@ -135,14 +135,16 @@ METRICS: tuple[MetricInfo, ...] = (
         "surface.truth_area",
         "m^2",
         "none",
-        "Area of the true wall between the first and the last camera.",
+        "Area of the traversed true wall: the truth surface whose projection on the "
+        "centreline lies between the first and the last camera (for a laser profiler, "
+        "ring); the same wall every coverage and recall is measured on.",
     ),
     _m(
         "surface.mesh_area",
         "m^2",
         "higher",
-        "Area of the reconstructed mesh in metres: as given where the outputs claim metric "
-        "scale (a run), else after the trajectory's Sim(3).",
+        "Area of the reconstructed mesh in the truth's frame (after the scoring Sim(3)), "
+        "whatever made it; its area as given is in the params.",
     ),
     _m(
         "surface.mesh_coverage",
@@ -156,7 +158,8 @@ METRICS: tuple[MetricInfo, ...] = (
         "surface.panorama_area",
         "m^2",
         "higher",
-        "Wall area the panorama covers.",
+        "Wall area the panorama covers, in the truth's frame (its own area × the scoring "
+        "Sim(3)'s scale squared).",
         label="panorama area",
     ),
     _m(

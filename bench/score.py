@@ -32,7 +32,7 @@ from .geometry import (
 from .metrics import calibration as cal_metrics
 from .metrics import panorama as pano_metrics
 from .metrics import profile
-from .metrics.surface import distance_stats, mesh_area, point_to_mesh, sample_mesh, wall_area
+from .metrics.surface import distance_stats, mesh_area, point_to_mesh, sample_mesh
 from .metrics.trajectory import (
     Similarity,
     ate_rmse,
@@ -172,6 +172,12 @@ def mesh_coverage_tolerance(truth: Truth) -> float:
     return catalogue.MESH_COVERAGE_TOLERANCE_SIZES * float(np.median(truth.sizes()))
 
 
+# The traversed wall, one definition for every area and every recall: the truth surface
+# (inner wall, defects and their side faces) whose projection on the centreline
+# (`Truth.project_to_centreline`) lies in the traversed range. Before, the area came from
+# the centreline's perimeters and the recall from nearest-sample filtering (2.6 % apart).
+
+
 def truth_wall_points(truth: Truth, s0: float, s1: float, spacing: float) -> np.ndarray:
     vertices, triangles = truth.surface()
     pts = sample_mesh(vertices, triangles, spacing)
@@ -179,35 +185,38 @@ def truth_wall_points(truth: Truth, s0: float, s1: float, spacing: float) -> np.
     return pts[(s >= s0) & (s <= s1)]
 
 
-def in_metres(outputs: Outputs, sim: Similarity | None) -> Similarity | None:
-    """What brings the reconstruction to metres before anything is measured on it: nothing
-    where it claims metric scale or nothing aligns it, else its Sim(3)."""
-    return None if outputs.metric else sim
+def traversed_area(truth: Truth, s0: float, s1: float) -> float:
+    """Area of the traversed wall: the truth triangles whose centroid projects into [s0, s1]
+    (triangles are far smaller than the range, so the cut's raggedness is negligible)."""
+    vertices, triangles = truth.surface()
+    tri = vertices[triangles]
+    s = truth.project_to_centreline(tri.mean(1))
+    keep = (s >= s0) & (s <= s1)
+    cross = np.cross(tri[keep, 1] - tri[keep, 0], tri[keep, 2] - tri[keep, 0])
+    return float(0.5 * np.linalg.norm(cross, axis=1).sum())
 
 
 def mesh_metrics(
-    truth: Truth,
-    recon: Reconstruction,
-    sim: Similarity | None,
-    scale_to_m: Similarity | None,
-    s_range,
+    truth: Truth, recon: Reconstruction, sim: Similarity | None, s_range
 ) -> list[Metric]:
-    """surface.mesh_area (in metres: as given for a metric reconstruction) and
-    surface.mesh_coverage (the traversed wall within τ_cov of the aligned mesh)."""
-    vertices = recon.vertices if scale_to_m is None else scale_to_m.apply(recon.vertices)
-    area = mesh_area(vertices, recon.triangles)
-    frame = "as given (metric)" if scale_to_m is None else "sim3 from the trajectory"
-    metrics = [Metric("surface.mesh_area", area, {"frame": frame})]
+    """surface.mesh_area and surface.mesh_coverage (the traversed wall within τ_cov of the
+    mesh), both in the truth's frame after the scoring Sim(3), whatever made the mesh: a
+    run's own metres differ from it by the scale error squared (1.2 % on `tiny`); that
+    area is kept in the params."""
+    aligned = recon.vertices if sim is None else sim.apply(recon.vertices)
+    area = mesh_area(aligned, recon.triangles)
+    frame = "sim3 from the trajectory" if sim is not None else "none (as given)"
+    own = {"area_as_given_m2": mesh_area(recon.vertices, recon.triangles)}
+    metrics = [Metric("surface.mesh_area", area, {"frame": frame, **own})]
     if area <= 0:
         return metrics
     tau = mesh_coverage_tolerance(truth)
-    aligned = recon.vertices if sim is None else sim.apply(recon.vertices)
     wall = truth_wall_points(truth, *s_range, spacing=tau / 2)
     covered = point_to_mesh(wall, aligned, recon.triangles) < tau
     top = np.cos(truth.theta_of(wall)) > 0
     params = {
         "tau_m": tau,
-        "alignment": "sim3" if sim is not None else "none (as given)",
+        "alignment": frame,
         "top_half": float(covered[top].mean()),
         "bottom_half": float(covered[~top].mean()),
     }
@@ -251,14 +260,19 @@ def geometry_metrics(
 # --------------------------------------------------------------------------- panorama
 
 
-def panorama_metrics(truth: Truth, pano: Panorama, s_range) -> tuple[list[Metric], Any]:
-    """surface.panorama_area and _coverage, panorama.ncc, displacement and defect error;
-    and the displacement field (field, magnitudes in m, panorama shape) or None."""
+def panorama_metrics(
+    truth: Truth, pano: Panorama, s_range, scale: float = 1.0
+) -> tuple[list[Metric], Any]:
+    """surface.panorama_area (in the truth's frame: the run's own area × the scoring
+    Sim(3)'s `scale` squared, as the mesh's) and _coverage, panorama.ncc, displacement
+    and defect error; and the displacement field (field, magnitudes in m, panorama
+    shape) or None."""
     rgba, grid = pano.rgba, pano.grid
     covered = rgba[..., 3] > 0
     px, width = grid.px_per_m, grid.width_px
-    area = float(covered.sum() * grid.cell_area_m2)
-    metrics = [Metric("surface.panorama_area", area, {"px_per_m": px})]
+    own = float(covered.sum() * grid.cell_area_m2)
+    area_params = {"px_per_m": px, "area_as_given_m2": own, "scale": scale}
+    metrics = [Metric("surface.panorama_area", own * scale**2, area_params)]
     atlas_info = truth.atlas_info
     atlas = pano_metrics.resample_to(truth.atlas(), atlas_info["px_per_m"], px, width)
     sigma = LOCAL_NORMALISATION_M * px
@@ -597,19 +611,25 @@ def score(truth: Truth, outputs: Outputs, floor: Panorama | str | None = None) -
         if sim is None:
             log.warning("%s: fewer than 3 poses, no alignment to the truth", outputs.label)
     s_range = traversed_range(truth, by_laser=outputs.profiles is not None)
-    truth_area = wall_area(np.array(truth.centreline["s"]), truth.perimeters(), *s_range)
-    metrics.append(Metric("surface.truth_area", truth_area, {"s_range_m": list(s_range)}))
+    metrics.append(
+        Metric(
+            "surface.truth_area",
+            traversed_area(truth, *s_range),
+            {"s_range_m": list(s_range), "definition": "truth triangles projecting into s_range"},
+        )
+    )
     scored = Scored(metrics, s_range=s_range, tau=truth.tolerance())
     recon = outputs.surface
     if aligned and outputs.fit is not None and sim is not None:
         metrics += fit_metrics(truth, outputs.fit, sim)
     if aligned and recon is not None:
         if recon.kind == "mesh":
-            metrics += mesh_metrics(truth, recon, sim, in_metres(outputs, sim), s_range)
+            metrics += mesh_metrics(truth, recon, sim, s_range)
         found, scored.geometry = geometry_metrics(truth, recon, sim, outputs.metric, s_range)
         metrics += found
     if outputs.panorama is not None:
-        found, scored.displacement = panorama_metrics(truth, outputs.panorama, s_range)
+        scale = 1.0 if sim is None else sim.scale
+        found, scored.displacement = panorama_metrics(truth, outputs.panorama, s_range, scale)
         if floor is not None:
             floor_found = (
                 floor if isinstance(floor, str) else panorama_metrics(truth, floor, s_range)[0]

@@ -8,8 +8,6 @@ inside an open pipe).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 
@@ -72,9 +70,3 @@ def fscore(accuracy_d: np.ndarray, completeness_d: np.ndarray, tau: float) -> di
     r = float((completeness_d < tau).mean()) if len(completeness_d) else 0.0
     f = 2 * p * r / (p + r) if p + r > 0 else 0.0
     return {"precision": p, "recall": r, "fscore": f}
-
-
-def wall_area(s: np.ndarray, perimeters: np.ndarray, s0: float, s1: float) -> float:
-    """∫ perimeter ds over [s0, s1] from sampled perimeters (a pipe wall's area)."""
-    grid = np.linspace(s0, s1, max(2, int(math.ceil((s1 - s0) / 1e-3)) + 1))
-    return float(np.trapezoid(np.interp(grid, s, perimeters), grid))

@@ -151,6 +151,16 @@ def inward(truth, points: np.ndarray, distance: float) -> np.ndarray:
     return points - distance * d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
+def test_the_traversed_area_is_the_truth_surface_in_range(truth):
+    """One definition of the traversed wall: the truth triangles projecting into the range
+    (here 10–30 mm along tiny's straight 20 mm bore, clear of its defects: π D L)."""
+    from bench.score import traversed_area
+
+    s0 = float(truth.centreline["s"][0])
+    area = traversed_area(truth, s0 + 0.010, s0 + 0.030)
+    assert area == pytest.approx(math.pi * 0.020 * 0.020, rel=2e-3)
+
+
 def test_cloud_on_the_truth_surface_and_shifted_by_2_mm(tmp_path, truth, wall_cloud):
     scores = score_external(TINY, cloud=write_cloud(tmp_path / "on.ply", wall_cloud))
     v = values(scores)

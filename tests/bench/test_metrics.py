@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from bench.metrics import panorama as pm
-from bench.metrics.surface import distance_stats, fscore, mesh_area, point_to_mesh, wall_area
-from bench.metrics.trajectory import ate_rmse, rpe_per_metre, umeyama
+from bench.metrics.surface import distance_stats, fscore, mesh_area, point_to_mesh
+from bench.metrics.trajectory import Similarity, ate_rmse, rpe_per_metre, sim3_from_poses, umeyama
 
 
 def rotation(axis, angle):
@@ -55,8 +55,39 @@ def test_point_to_mesh_fscore_and_areas():
     assert f["fscore"] == pytest.approx(0.8)
     assert distance_stats(d)["max"] == pytest.approx(0.02, abs=1e-6)
     assert mesh_area(verts, tris) == pytest.approx(1.0)
-    s = np.array([0.0, 1.0])
-    assert wall_area(s, np.array([0.1, 0.3]), 0.0, 1.0) == pytest.approx(0.2, rel=1e-6)
+
+
+def _about(axis: np.ndarray, deg: float) -> np.ndarray:
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    a = math.radians(deg)
+    return np.eye(3) + math.sin(a) * k + (1 - math.cos(a)) * k @ k
+
+
+def test_sim3_from_poses_fixes_the_roll_that_collinear_centres_leave_free():
+    """Cameras on a straight line (a robot's steps, a straight pipe): the centres alone
+    leave the turn about the line free; the orientations fix it."""
+    rng = np.random.default_rng(0)
+    n = 30
+    true = np.repeat(np.eye(4)[None], n, 0)
+    true[:, :3, 3] = np.c_[np.linspace(0, 0.04, n), np.zeros(n), np.zeros(n)]
+    for k in range(n):  # looking along +x with a little wobble
+        true[k, :3, :3] = _about(rng.normal(size=3), rng.normal(0, 2)) @ _about([0, 1, 0], 90)
+    # The estimate: the truth seen through the inverse of a similarity with an 11° roll.
+    move = Similarity(1.7, _about([1, 0.1, 0], 11) @ _about([0, 0, 1], 30), np.r_[0.1, -0.2, 0.3])
+    inv_r = move.rotation.T
+    est = true.copy()
+    est[:, :3, 3] = (true[:, :3, 3] - move.translation) @ inv_r.T / move.scale
+    est[:, :3, :3] = inv_r @ true[:, :3, :3]
+    found = sim3_from_poses(est, true, lever=0.01)
+    assert found.scale == pytest.approx(1.7, rel=1e-9)
+    assert np.allclose(found.rotation, move.rotation, atol=1e-9)
+    assert np.allclose(found.apply(est[:, :3, 3]), true[:, :3, 3], atol=1e-12)
+    # Noise on the centres only: the roll still comes from the axes.
+    noisy = est.copy()
+    noisy[:, :3, 3] += rng.normal(0, 1e-5, (n, 3))
+    roll = sim3_from_poses(noisy, true, lever=0.01).rotation @ move.rotation.T
+    assert math.degrees(math.acos(min(1.0, (np.trace(roll) - 1) / 2))) < 0.2
 
 
 def textured(rows, cols, seed=0):
