@@ -356,6 +356,53 @@ def export(
     console.print(f"[bold]export[/] {path}")
 
 
+@app.command()
+def repeat(
+    dataset: Annotated[Path, typer.Argument(help="A dataset (or observed footage with truth).")],
+    method: Annotated[str, typer.Option(help="Method to repeat.")] = "videoscope-unwrap",
+    times: Annotated[int, typer.Option(help="How many runs (at least 2).")] = 3,
+    out: Annotated[Path, typer.Option("-o", "--out", help="Folder for run-1…N, spread.json.")] = (
+        Path("repeat")
+    ),
+    set_: Annotated[
+        list[str] | None,
+        typer.Option("--set", help="STAGE.KEY=VALUE as for reconstruct; repeatable."),
+    ] = None,
+    verbose: Annotated[bool, typer.Option("-v", "--verbose")] = False,
+) -> None:
+    """Run a method several times on one dataset and report each metric's run-to-run spread
+    (OUT/spread.json; `borebench gate --spread` uses it)."""
+    _setup_logging(verbose)
+    try:
+        from formats.files import read_json_object
+
+        from .spread import repeat_method
+
+        with err_console.status(f"repeating {method} {times} times"):
+            path = repeat_method(dataset, method, times, out, stage_overrides(set_ or []))
+        data = read_json_object(path, "spread.json")
+    except KNOWN_ERRORS as exc:
+        _fail(exc)
+    console.print(spread_table(data))
+    console.print(f"[bold]spread[/] {path}")
+    if data["failed"]:
+        err_console.print(f"[bold red]{len(data['failed'])} repeat(s) failed[/]")
+        raise typer.Exit(code=1)
+
+
+def spread_table(data: dict):
+    from rich.table import Table
+
+    table = Table(title=f"{data['method']}: {data['scored']} of {data['repeats']} runs scored")
+    for col in ("metric", "mean", "std", "range", "unit"):
+        table.add_column(col, justify="left" if col in ("metric", "unit") else "right")
+    for name, st in data["metrics"].items():
+        unit = catalogue.info(name).unit if catalogue.is_known(name) else "1"
+        shown = [catalogue.display(st[k], unit) for k in ("mean", "std", "range")]
+        table.add_row(name, *(v for v, _ in shown), shown[0][1])
+    return table
+
+
 def _write_scores(path: Path, scores: dict, scored, truth) -> None:
     """scores.json and the heatmaps beside it."""
     from formats.files import write_json
@@ -681,6 +728,13 @@ def gate(
     update_baseline: Annotated[
         bool, typer.Option(help="Write this sweep's results as the new --baseline.")
     ] = False,
+    spread: Annotated[
+        list[Path] | None,
+        typer.Option(
+            help="spread.json of `borebench repeat` (repeatable): a relative rule allows at "
+            "least that metric's run-to-run range for that scene and method."
+        ),
+    ] = None,
 ) -> None:
     """Check a sweep against gates: a table of what passed and failed; exit 1 on any
     failure. With --update-baseline, write the sweep as the new baseline instead."""
@@ -710,7 +764,9 @@ def gate(
             return
         absolute, relative = load_gates(gates)
         base = read_baseline(baseline) if baseline else None
-        outcomes = evaluate(rows, absolute, relative, base)
+        from .spread import read_spreads
+
+        outcomes = evaluate(rows, absolute, relative, base, read_spreads(spread or []))
         if junit:
             write_junit(outcomes, junit)
     except KNOWN_ERRORS as exc:

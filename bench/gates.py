@@ -281,12 +281,14 @@ def check_absolute(rule: AbsoluteRule, value: float | None) -> tuple[bool, str]:
 
 
 def check_relative(
-    rule: RelativeRule, value: float | None, reference: float | None
+    rule: RelativeRule, value: float | None, reference: float | None, spread: float = 0.0
 ) -> tuple[bool, str]:
     """(passed, reason) of one relative rule on a value and its baseline value.
 
     The allowance is a fraction of |reference|, so a baseline of 0 allows no change at all in
-    the gated direction (a fraction of nothing is nothing).
+    the gated direction (a fraction of nothing is nothing) — or, where larger, the metric's
+    measured run-to-run `spread` (its range over repeats, `borebench repeat`): a change
+    within what the method does by itself is not a regression.
     """
     if reference is None or math.isnan(reference):
         return True, "no baseline"
@@ -298,15 +300,16 @@ def check_relative(
     change = f"{_fmt(value)} vs baseline {_fmt(reference)}"
     if scale > 0:
         change += f" ({(value - reference) / scale:+.1%})"
+    noise = f" and the run-to-run spread {_fmt(spread)}" if spread > 0 else ""
     if rule.max_increase is not None:
-        limit = reference + scale * rule.max_increase
+        limit = reference + max(scale * rule.max_increase, spread)
         if value > limit + _ROUNDING * abs(limit):
-            return False, f"{change}: increase beyond max_increase {rule.max_increase:.4g}"
+            return False, f"{change}: increase beyond max_increase {rule.max_increase:.4g}{noise}"
     if rule.max_decrease is not None:
-        limit = reference - scale * rule.max_decrease
+        limit = reference - max(scale * rule.max_decrease, spread)
         if value < limit - _ROUNDING * abs(limit):
-            return False, f"{change}: decrease beyond max_decrease {rule.max_decrease:.4g}"
-    return True, change
+            return False, f"{change}: decrease beyond max_decrease {rule.max_decrease:.4g}{noise}"
+    return True, change + (f" (spread {_fmt(spread)})" if spread > 0 else "")
 
 
 def evaluate(
@@ -314,8 +317,11 @@ def evaluate(
     absolute: Sequence[AbsoluteRule],
     relative: Sequence[RelativeRule],
     baseline_rows: Iterable[Mapping[str, Any]] | None = None,
+    spreads: Mapping[tuple[str, str, str], float] | None = None,
 ) -> list[Outcome]:
-    """One Outcome per job and applicable rule; relative rules only when a baseline is given.
+    """One Outcome per job and applicable rule; relative rules only when a baseline is given,
+    each allowed at least the metric's run-to-run spread where `spreads` ((scene, method,
+    metric) → range over repeats) has it.
 
     Order: jobs by scene, method, seed; within a job absolute rules, then relative ones, each in
     file order. Rule labels (`absolute[2]`) are the rule's index in its list.
@@ -370,7 +376,8 @@ def evaluate(
             if failed:
                 passed, reason = False, "job failed"
             else:
-                passed, reason = check_relative(rule, values.get(rule.metric), ref)
+                noise = (spreads or {}).get((scene, method, rule.metric), 0.0)
+                passed, reason = check_relative(rule, values.get(rule.metric), ref, noise)
             outcomes.append(
                 Outcome(
                     f"relative[{i}]",

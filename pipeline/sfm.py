@@ -57,6 +57,9 @@ class Conf(StageConf):
     pairing: which frames are matched: those within `overlap` in video order, or every
     pair (`exhaustive`, for an unordered photo set such as a ring around an object);
     guided_matching: COLMAP's matching again under each pair's two-view geometry.
+    threads: threads of extraction, matching and mapping (-1: every core). With 1 and
+    the fixed random seed a run repeats exactly (see docs/scores.md, run-to-run spread);
+    with several, the order in which threads finish changes the result a little.
     """
 
     mapper: Literal["incremental", "global"] = "incremental"
@@ -74,6 +77,7 @@ class Conf(StageConf):
     first_octave: int = Field(-1, ge=-1)
     fill_rounds: int = Field(2, ge=0)
     fill_max_frames: int = Field(200, ge=0)
+    threads: int = Field(-1, ge=-1)
 
 
 confs = {"sequential-incremental": Conf()}
@@ -97,6 +101,7 @@ def _extract(conf: Conf, db: Path, images: Path, camera: pycolmap.Camera, names:
     reader.camera_model = camera.model.name
     reader.camera_params = ",".join(f"{p:.10g}" for p in camera.params)
     extraction = pycolmap.FeatureExtractionOptions()
+    extraction.num_threads = conf.threads
     extraction.sift.max_num_features = conf.max_features
     extraction.sift.first_octave = conf.first_octave
     pycolmap.extract_features(
@@ -111,6 +116,7 @@ def _extract(conf: Conf, db: Path, images: Path, camera: pycolmap.Camera, names:
 
 def _match(conf: Conf, db: Path) -> None:
     matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = conf.threads
     matching.guided_matching = conf.guided_matching
     if conf.pairing == "exhaustive":
         pycolmap.match_exhaustive(db, matching_options=matching)
@@ -139,6 +145,7 @@ def _map(conf: Conf, db: Path, images: Path, models: Path) -> dict:
     options.mapper.filter_min_tri_angle = conf.tri_min_angle_deg
     options.mapper.max_reg_trials = conf.max_reg_trials
     options.random_seed = 0  # reproducible runs
+    options.num_threads = conf.threads
     return pycolmap.incremental_mapping(db, images, models, options=options)
 
 

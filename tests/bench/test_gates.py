@@ -560,3 +560,17 @@ def test_corrupted_baseline_names_the_file(tmp_path, text, detail):
 def test_missing_baseline_file(tmp_path):
     with pytest.raises(GateError, match="missing"):
         gates.read_baseline(tmp_path / "baseline.json")
+
+
+def test_a_change_within_the_run_to_run_spread_is_not_a_regression():
+    """ATE 2.0 → 3.0 is beyond max_increase 0.25 (2.5), but not beyond a measured range of
+    1.2 over repeats of that scene and method; a spread of another method does not count."""
+    rows = [row("trajectory.ate_rmse_sim3", 3.0)]
+    base = [row("trajectory.ate_rmse_sim3", 2.0)]
+    key = (rows[0]["scene"], rows[0]["method"], "trajectory.ate_rmse_sim3")
+    o = single(evaluate(rows, [], [INCREASE], base, {key: 1.2}))
+    assert o.passed and "spread" in o.reason
+    o = single(evaluate(rows, [], [INCREASE], base, {key: 0.9}))
+    assert not o.passed and "run-to-run spread" in o.reason
+    other = (rows[0]["scene"], "another-method", "trajectory.ate_rmse_sim3")
+    assert not single(evaluate(rows, [], [INCREASE], base, {other: 5.0})).passed
