@@ -379,7 +379,7 @@ def repeat(
         from .spread import repeat_method
 
         with err_console.status(f"repeating {method} {times} times"):
-            path = repeat_method(dataset, method, times, out, stage_overrides(set_ or []))
+            path = repeat_method(dataset, method, times, out, set_ or [])
         data = read_json_object(path, "spread.json")
     except KNOWN_ERRORS as exc:
         _fail(exc)

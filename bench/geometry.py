@@ -82,12 +82,14 @@ def icp_refine(points: np.ndarray, target: np.ndarray, tau: float) -> tuple[np.n
     import open3d as o3d
 
     reg = o3d.pipelines.registration
-    src_all = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    dst_all = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(target))
+    grids = _voxel_grids(
+        o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points)),
+        o3d.geometry.PointCloud(o3d.utility.Vector3dVector(target)),
+        sorted({r[0] * tau for r in ICP_ROUNDS}),
+    )
     move = np.eye(4)
     for voxel, distance, iterations in ICP_ROUNDS:
-        src = src_all.voxel_down_sample(voxel * tau)
-        dst = dst_all.voxel_down_sample(voxel * tau)
+        src, dst = grids[voxel * tau]
         result = reg.registration_icp(
             src,
             dst,
@@ -98,7 +100,8 @@ def icp_refine(points: np.ndarray, target: np.ndarray, tau: float) -> tuple[np.n
         )
         move = np.asarray(result.transformation)
     start = reg.evaluate_registration(src, dst, tau, np.eye(4))
-    end = reg.evaluate_registration(src, dst, tau, move)
+    # The last round matched within τ: its result is the fitness at τ of where it ended.
+    end = result if distance == 1.0 else reg.evaluate_registration(src, dst, tau, move)
     refused = end.fitness < start.fitness
     if refused:
         move = np.eye(4)
@@ -120,6 +123,16 @@ def icp_refine(points: np.ndarray, target: np.ndarray, tau: float) -> tuple[np.n
             f"fitness {end.fitness:.3f} after ICP < {start.fitness:.3f} before: kept as aligned"
         )
     return move, info
+
+
+def _voxel_grids(src, dst, voxels: list[float]) -> dict[float, tuple]:
+    """Both clouds on each voxel grid, finest first, each coarser grid thinned from the
+    one before (a tenth of the cost of thinning the dense clouds every time)."""
+    out = {}
+    for v in voxels:
+        src, dst = src.voxel_down_sample(v), dst.voxel_down_sample(v)
+        out[v] = (src, dst)
+    return out
 
 
 def signed_deviation(points: np.ndarray, truth: Truth) -> np.ndarray:

@@ -179,8 +179,12 @@ def mesh_coverage_tolerance(truth: Truth) -> float:
 
 
 def truth_wall_points(truth: Truth, s0: float, s1: float, spacing: float) -> np.ndarray:
+    """Points every `spacing` (area-weighted) on the traversed wall [s0, s1]: sampled on
+    the triangles that reach into the range only, then cut at the range exactly."""
     vertices, triangles = truth.surface()
-    pts = sample_mesh(vertices, triangles, spacing)
+    tri_s, reach = truth.triangle_s()
+    near = (tri_s >= s0 - reach) & (tri_s <= s1 + reach)
+    pts = sample_mesh(vertices, triangles[near], spacing)
     s = truth.project_to_centreline(pts)
     return pts[(s >= s0) & (s <= s1)]
 
@@ -189,10 +193,9 @@ def traversed_area(truth: Truth, s0: float, s1: float) -> float:
     """Area of the traversed wall: the truth triangles whose centroid projects into [s0, s1]
     (triangles are far smaller than the range, so the cut's raggedness is negligible)."""
     vertices, triangles = truth.surface()
-    tri = vertices[triangles]
-    s = truth.project_to_centreline(tri.mean(1))
-    keep = (s >= s0) & (s <= s1)
-    cross = np.cross(tri[keep, 1] - tri[keep, 0], tri[keep, 2] - tri[keep, 0])
+    s, _ = truth.triangle_s()
+    tri = vertices[triangles[(s >= s0) & (s <= s1)]]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     return float(0.5 * np.linalg.norm(cross, axis=1).sum())
 
 

@@ -13,6 +13,8 @@ from __future__ import annotations
 import logging
 import math
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -52,21 +54,21 @@ def metric_spread(scores: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
 
 
 def repeat_method(
-    dataset: Path,
-    method: str,
-    times: int,
-    out: Path,
-    changes: dict[str, dict[str, Any]] | None = None,
+    dataset: Path, method: str, times: int, out: Path, set_items: list[str] | None = None
 ) -> Path:
-    """Run `method` on `dataset` `times` times into OUT/run-1 … run-N (each from scratch;
-    a repeat already complete and scored is kept, so an interrupted call resumes), score
-    each, and write OUT/spread.json. A failed repeat is listed, not scored."""
-    from pipeline.runner import reconstruct
+    """Run `method` on `dataset` `times` times into OUT/run-1 … run-N (each from scratch,
+    each in its own `borebench reconstruct` process, so its cost and peak memory are its
+    own; a repeat already complete and scored is kept, so an interrupted call resumes),
+    score each, and write OUT/spread.json. A failed repeat is listed, not scored.
+    `set_items`: STAGE.KEY=VALUE changes, as `reconstruct --set` takes them."""
+    from pipeline.runner import parse_changes, plan
 
     from .score import score_run
 
     if times < 2:
         raise InputError(f"--times {times}: a spread needs at least 2 repeats")
+    changes = parse_changes(set_items or [])
+    plan(method, changes)  # a bad method or change: refused before the first run
     dataset, out = Path(dataset), Path(out)
     scene = read_json_object(dataset / "metadata.json", "a dataset's metadata.json").get("name")
     out.mkdir(parents=True, exist_ok=True)
@@ -78,10 +80,15 @@ def repeat_method(
             scores.append(read_json_object(done, "scores.json"))
             continue
         shutil.rmtree(run, ignore_errors=True)  # a repeat never resumes another's stages
-        result = reconstruct(dataset, method, run, changes)
-        if result.status != "complete":
-            failed.append({"repeat": k, "reason": result.reason})
-            log.warning("repeat %d failed: %s", k, result.reason)
+        args = [sys.executable, "-m", "bench.cli", "reconstruct", str(dataset), "--method"]
+        args += [method, "-o", str(run), *(f"--set={item}" for item in set_items or [])]
+        done_ok = subprocess.run(args, capture_output=True, text=True)
+        record = run / "run.json"
+        status = read_json_object(record, "run.json") if record.is_file() else {}
+        if done_ok.returncode != 0 or status.get("status") != "complete":
+            reason = status.get("reason") or (done_ok.stderr.strip().splitlines() or ["?"])[-1]
+            failed.append({"repeat": k, "reason": reason})
+            log.warning("repeat %d failed: %s", k, reason)
             continue
         content, _, _ = score_run(dataset, run)
         write_json(done, content)

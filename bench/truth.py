@@ -39,6 +39,7 @@ class Truth:
     camera: dict | None = None  # the camera the frames were rendered with (COLMAP dict)
     nominal_camera: dict | None = None  # observed/camera.json, to show what calibrating did
     _tree: object = field(default=None, repr=False, compare=False)
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def section(self) -> str:
@@ -122,10 +123,24 @@ class Truth:
         return read_png(self.root / DATASET.atlas)
 
     def surface(self) -> tuple[np.ndarray, np.ndarray]:
-        import open3d as o3d
+        """The truth mesh (vertices, triangles), read once."""
+        if "surface" not in self._cache:
+            import open3d as o3d
 
-        mesh = o3d.io.read_triangle_mesh(str(self.root / DATASET.surface))
-        return np.asarray(mesh.vertices), np.asarray(mesh.triangles)
+            mesh = o3d.io.read_triangle_mesh(str(self.root / DATASET.surface))
+            self._cache["surface"] = (np.asarray(mesh.vertices), np.asarray(mesh.triangles))
+        return self._cache["surface"]
+
+    def triangle_s(self) -> tuple[np.ndarray, float]:
+        """Where along the centreline each truth triangle's centroid projects, and the
+        longest triangle edge (how far a triangle reaches past its centroid's s); once."""
+        if "triangle_s" not in self._cache:
+            vertices, triangles = self.surface()
+            tri = vertices[triangles]
+            edges = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2)
+            s = self.project_to_centreline(tri.mean(1))
+            self._cache["triangle_s"] = (s, float(edges.max()) if len(edges) else 0.0)
+        return self._cache["triangle_s"]
 
 
 def load_truth(dataset: Path) -> Truth:

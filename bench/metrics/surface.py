@@ -8,7 +8,11 @@ inside an open pipe).
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
+
+log = logging.getLogger(__name__)
 
 
 def raycasting_scene(vertices: np.ndarray, triangles: np.ndarray):
@@ -32,11 +36,17 @@ def point_to_mesh(points: np.ndarray, vertices: np.ndarray, triangles: np.ndarra
     return scene.compute_distance(query).numpy().astype(np.float64)
 
 
+MAX_SAMPLES = 5_000_000  # points on one mesh; more is asked only of a whole long pipe
+
+
 def sample_mesh(vertices: np.ndarray, triangles: np.ndarray, spacing: float, seed: int = 0):
     """Points spread uniformly over a mesh, about one per spacing² (area-weighted)."""
     a, b, c = (vertices[triangles[:, k]] for k in range(3))
     areas = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    n = int(min(5e6, max(1, areas.sum() / spacing**2)))
+    wanted = max(1, areas.sum() / spacing**2)
+    n = int(min(MAX_SAMPLES, wanted))
+    if n < wanted:
+        log.warning("sampling %.3g points at most of the %.3g asked for", n, wanted)
     rng = np.random.default_rng(seed)
     tri = rng.choice(len(areas), n, p=areas / areas.sum())
     u, v = rng.random(n), rng.random(n)
