@@ -61,19 +61,22 @@ def mesh_surface(vertices: np.ndarray, triangles: np.ndarray, tau: float) -> Sur
     return Surface(pts, vertices, triangles, "mesh")
 
 
-# ICP as Tanks and Temples refines its alignment: point to point, both clouds thinned to
-# a voxel grid, coarse to fine — (voxel, correspondence distance, iterations), lengths in
-# τ — ending on the τ/2 grid. On `tiny` (950 k mesh samples) this costs ~3 s instead of
-# 93 s for the same fitness. Point-to-plane steps drifted 6–9° about the pipe's axis and
-# up to 1.5 mm along it (where a cylinder does not pull) with the fitness unchanged.
-ICP_ROUNDS = ((2.0, 4.0, 30), (1.0, 2.0, 30), (0.5, 1.0, 3))
+# ICP as Tanks and Temples refines its alignment: both clouds thinned to voxel grids,
+# coarse to fine — (voxel, correspondence distance, iterations, kind), lengths in τ —
+# ending on the τ/2 grid. On `tiny` (950 k mesh samples) this costs ~3 s instead of 93 s
+# for the same fitness. The coarse rounds are point to point: point-to-plane steps drift
+# on a near-cylinder (6–9° about the pipe's axis and up to 1.5 mm along it over 40
+# iterations on `tiny`, the fitness unchanged). The last round is point to plane, a few
+# steps: point to point against a τ/2-sampled target is biased by the samples' spacing
+# (on stainless-80mm, τ/2 = 0.4 mm, it made the laser rings' GOM mean 0.042 mm instead
+# of 0.035 mm).
+ICP_ROUNDS = ((2.0, 4.0, 30, "point"), (1.0, 2.0, 30, "point"), (0.5, 1.0, 3, "plane"))
 ICP_RELATIVE_CHANGE = 1e-5  # stop a round when fitness and RMSE change less than this
 
 
 def icp_refine(points: np.ndarray, target: np.ndarray, tau: float) -> tuple[np.ndarray, dict]:
-    """Rigid point-to-point ICP of points onto target points (both already roughly
-    aligned) in the rounds of ICP_ROUNDS; the 4×4 transform and its fitness at τ on the
-    last round's grid.
+    """Rigid ICP of points onto target points (both already roughly aligned) in the rounds
+    of ICP_ROUNDS; the 4×4 transform and its fitness at τ on the last round's grid.
 
     A fit that ends with fewer correspondences within τ than it started with is refused
     (identity kept, `icp_refused` says so): on a near-cylinder, sliding along the axis and
@@ -88,14 +91,20 @@ def icp_refine(points: np.ndarray, target: np.ndarray, tau: float) -> tuple[np.n
         sorted({r[0] * tau for r in ICP_ROUNDS}),
     )
     move = np.eye(4)
-    for voxel, distance, iterations in ICP_ROUNDS:
+    for voxel, distance, iterations, kind in ICP_ROUNDS:
         src, dst = grids[voxel * tau]
+        if kind == "plane":
+            search = o3d.geometry.KDTreeSearchParamHybrid(radius=4 * tau, max_nn=30)
+            dst.estimate_normals(search)
+            estimation = reg.TransformationEstimationPointToPlane()
+        else:
+            estimation = reg.TransformationEstimationPointToPoint()
         result = reg.registration_icp(
             src,
             dst,
             distance * tau,
             move,
-            reg.TransformationEstimationPointToPoint(),
+            estimation,
             reg.ICPConvergenceCriteria(ICP_RELATIVE_CHANGE, ICP_RELATIVE_CHANGE, iterations),
         )
         move = np.asarray(result.transformation)
@@ -115,7 +124,7 @@ def icp_refine(points: np.ndarray, target: np.ndarray, tau: float) -> tuple[np.n
         ),
         "icp_translation_m": float(np.linalg.norm(move[:3, 3])),
         "icp_matrix": move.tolist(),
-        "icp_rounds": [list(r) for r in ICP_ROUNDS],
+        "icp_rounds": [list(r) for r in ICP_ROUNDS],  # voxel, distance (τ), iterations, kind
         "icp_points": [len(src.points), len(dst.points)],
     }
     if refused:
