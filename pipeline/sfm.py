@@ -58,7 +58,7 @@ class Conf(StageConf):
     pair (`exhaustive`, for an unordered photo set such as a ring around an object);
     guided_matching: COLMAP's matching again under each pair's two-view geometry.
     threads: threads of extraction, matching and mapping (-1: every core). With 1 and
-    the fixed random seed a run repeats exactly (see docs/scores.md, run-to-run spread);
+    the fixed random seed a run repeats exactly (docs/scoring.md, run-to-run spread);
     with several, the order in which threads finish changes the result a little.
     """
 
