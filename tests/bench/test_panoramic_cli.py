@@ -91,10 +91,22 @@ def observed_copy(panoramic_run: Path, tmp_path: Path) -> Path:
 
 
 def test_a_video_that_is_not_2_to_1_fails_in_one_line(panoramic_run, tmp_path):
+    import cv2
+
+    from formats.video import frame_rate, read_frames, write_video
+
     obs = observed_copy(panoramic_run, tmp_path)
     cam = json.loads((obs / "camera.json").read_text())
     cam.update(width=900, params=[900, cam["height"]])
     (obs / "camera.json").write_text(json.dumps(cam))
+    # A camera.json that does not match the video is refused before anything is written.
+    result = borebench("reconstruct", str(obs), "--method", "panoramic", "-o", str(tmp_path / "x"))
+    assert result.returncode == 1 and "900×" in result.stderr and not (tmp_path / "x").exists()
+    # A video that is itself 900 px wide, camera.json saying so: the stage's 2:1 check.
+    video = obs / "video.mp4"
+    rate = frame_rate(video)
+    frames = [cv2.resize(f, (900, cam["height"])) for _, _, f in read_frames(video)]
+    write_video(video, iter(frames), rate)
     result = borebench("reconstruct", str(obs), "--method", "panoramic", "-o", str(tmp_path / "r"))
     assert result.returncode == 1
     assert "camera.json" in result.stderr and "2:1 EQUIRECTANGULAR" in result.stderr
