@@ -147,7 +147,13 @@ def test_observed_files_are_checked_on_write_and_on_read(tmp_path):
     assert read.size == 0.02 and read.perimeter == pytest.approx(0.06) and not read.changes_size
     with pytest.raises(InputError) as err:
         observed.inspection_from_json({**insp, "height_m": -1}, "i.json")
-    assert one_line(err) == "i.json: field 'height_m' must be a positive number, got -1"
+    assert one_line(err) == "i.json: field 'height_m' must be a positive finite number, got -1"
+    with pytest.raises(InputError, match="'width_m' must be a positive finite number, got inf"):
+        observed.inspection_from_json({**insp, "width_m": float("inf")}, "i.json")
+    with pytest.raises(InputError, match=r"'params' must be finite numbers, got params\[1\] = nan"):
+        observed.camera_from_json(
+            {**cam, "params": [cam["params"][0], float("nan"), *cam["params"][2:]]}, "c.json"
+        )
 
 
 def test_the_observed_hash_is_the_content_of_the_observed_files(tmp_path):
