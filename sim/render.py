@@ -12,7 +12,8 @@ import json
 import logging
 import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -74,6 +75,22 @@ def check_output(out: Path, overwrite: bool) -> None:
     """Refuse to replace an existing dataset unless asked to."""
     if Path(out).exists() and not overwrite:
         raise DatasetExistsError(f"{out}: already exists (use --overwrite to replace it)")
+
+
+@contextmanager
+def interrupt_as_such() -> Iterator[None]:
+    """Ctrl-C (or SIGTERM, which the CLI turns into it) arriving while Mitsuba runs Python
+    inside a Dr.Jit custom operation comes out as that operation's RuntimeError; give it
+    back as the KeyboardInterrupt it is, so it ends the render as an interrupt does."""
+    try:
+        yield
+    except RuntimeError as exc:
+        cause: BaseException | None = exc
+        while cause is not None:
+            if isinstance(cause, KeyboardInterrupt):
+                raise KeyboardInterrupt(str(cause)) from None
+            cause = cause.__cause__ or cause.__context__
+        raise
 
 
 def _prepare_partial(out: Path, spec_hash: str, overwrite: bool) -> Path:
@@ -180,7 +197,8 @@ def render_dataset(
             factor = float(ae_file.read_text())
             renderer.ae.factor = factor  # carry the exposure loop across a resume
         else:
-            image, factor = renderer.render(k)
+            with interrupt_as_such():
+                image, factor = renderer.render(k)
             write_png(png, image)
             write_text(ae_file, f"{factor!r}\n")
             rendered += 1

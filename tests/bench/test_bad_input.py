@@ -159,3 +159,20 @@ def test_a_matrix_set_key_is_checked_when_the_matrix_is_read(tmp_path, item, nee
     result = subprocess.run(args, capture_output=True, text=True)
     one_line_error(result, "m.toml: set.tiny", needle)
     assert not out.exists()
+
+
+def test_an_interrupt_inside_a_drjit_custom_op_is_given_back_as_an_interrupt():
+    """Caught in CI: SIGTERM landed while Mitsuba ran Python inside dr.custom, which
+    re-raised it as RuntimeError (a traceback and exit 1 instead of Ctrl-C's exit)."""
+    from sim.render import interrupt_as_such
+
+    def wrapped():
+        try:
+            raise KeyboardInterrupt("SIGTERM")
+        except KeyboardInterrupt as exc:
+            raise RuntimeError("drjit.custom(<_RenderOp>): error while performing") from exc
+
+    with pytest.raises(KeyboardInterrupt, match="SIGTERM"), interrupt_as_such():
+        wrapped()
+    with pytest.raises(RuntimeError, match="plain"), interrupt_as_such():
+        raise RuntimeError("plain")
