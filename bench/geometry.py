@@ -94,7 +94,7 @@ def icp_refine(points: np.ndarray, target: np.ndarray, tau: float) -> tuple[np.n
     for voxel, distance, iterations, kind in ICP_ROUNDS:
         src, dst = grids[voxel * tau]
         if kind == "plane":
-            search = o3d.geometry.KDTreeSearchParamHybrid(radius=4 * tau, max_nn=30)
+            search = o3d.geometry.KDTreeSearchParamHybrid(radius=2 * tau, max_nn=10)
             dst.estimate_normals(search)
             estimation = reg.TransformationEstimationPointToPlane()
         else:
