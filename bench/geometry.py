@@ -1,8 +1,8 @@
 """Geometry scores of a reconstructed surface or cloud against the truth surface.
 
 As Tanks and Temples: the reconstruction is brought onto the truth by the Sim(3) of its
-camera centres, then refined by ICP with the correspondence distance at the tolerance τ
-(so that only what is already within τ pulls); accuracy is reconstruction → truth,
+camera poses, then refined by ICP coarse to fine, ending with correspondences within the
+tolerance τ (so that only what is already within τ pulls); accuracy is reconstruction → truth,
 completeness truth wall → reconstruction; precision, recall and F-score count distances
 below τ. The GOM-style deviations are signed: positive outside the true wall, negative
 inside (toward the centreline). A heatmap of both on the unwrapped wall (s, θ) is drawn
@@ -19,15 +19,17 @@ from .catalogue import Metric
 from .metrics.surface import (
     distance_stats,
     fscore,
-    mesh_area,
     point_to_mesh,
     raycasting_scene,
-    sample_mesh,
+    sample_triangles,
 )
 from .metrics.trajectory import Similarity
 from .truth import Truth
 
-MAX_SAMPLES = 2_000_000  # points sampled on a reconstructed mesh, at most
+# Points the distances are measured on, per surface, at most (sampled sparser beyond):
+# a share within τ then has a standard error ≤ 0.0005. Every distance is to the other
+# surface itself (a mesh, or the truth mesh), so the samples' spacing biases none.
+SCORE_SAMPLES = 1_000_000
 
 
 @dataclass
@@ -53,54 +55,58 @@ class Surface:
 
 
 def mesh_surface(vertices: np.ndarray, triangles: np.ndarray, tau: float) -> Surface:
-    area = mesh_area(vertices, triangles)
-    # τ/2 apart: finer than Tanks and Temples' τ voxel grid, a quarter of the samples (and
-    # of the distance queries) of τ/4, the F-score within 0.005 of it on `tiny`.
-    spacing = max(tau / 2, float(np.sqrt(area / MAX_SAMPLES)))
-    pts = sample_mesh(vertices, triangles, spacing)
+    # τ/2 apart as Tanks and Temples' τ/2 grid (at most SCORE_SAMPLES): the F-score on
+    # `tiny` within 0.005 of τ/4's.
+    pts, _ = sample_triangles(vertices, triangles, tau / 2, most=SCORE_SAMPLES)
     return Surface(pts, vertices, triangles, "mesh")
 
 
-# ICP as Tanks and Temples refines its alignment: both clouds thinned to voxel grids,
-# coarse to fine — (voxel, correspondence distance, iterations, kind), lengths in τ —
-# ending on the τ/2 grid. On `tiny` (950 k mesh samples) this costs ~3 s instead of 93 s
-# for the same fitness. The coarse rounds are point to point: point-to-plane steps drift
-# on a near-cylinder (6–9° about the pipe's axis and up to 1.5 mm along it over 40
-# iterations on `tiny`, the fitness unchanged). The last round is point to plane, a few
-# steps: point to point against a τ/2-sampled target is biased by the samples' spacing
-# (on stainless-80mm, τ/2 = 0.4 mm, it made the laser rings' GOM mean 0.042 mm instead
-# of 0.035 mm).
-ICP_ROUNDS = ((2.0, 4.0, 30, "point"), (1.0, 2.0, 30, "point"), (0.5, 1.0, 3, "plane"))
+# ICP as Tanks and Temples refines its alignment, coarse to fine — (voxel, correspondence
+# distance, iterations, kind, reconstruction points), lengths in τ — ending on the τ/2
+# grid. The reconstruction is thinned to the τ/2 voxel grid and a seeded draw of it moves
+# (six unknowns need no more: on copper-15mm's 1 M samples, 50 k in the coarse rounds and
+# 200 k in the last ended within 0.004 of the fitness of 200 k throughout, in half the
+# time); the target is the truth sampled about τ/2 apart with its triangles' normals,
+# thinned to the coarser grids for the first rounds. The coarse rounds are point to
+# point: point-to-plane steps drift on a near-cylinder (6–9° about the pipe's axis and up
+# to 1.5 mm along it over 40 iterations on `tiny`, the fitness unchanged). The last round
+# is point to plane, a few steps, on the truth's exact normals: point to point against a
+# τ/2-sampled target is biased by the samples' spacing (on stainless-80mm, τ/2 = 0.4 mm,
+# it made the laser rings' GOM mean 0.042 mm instead of 0.035 mm).
+ICP_ROUNDS = (
+    (2.0, 4.0, 30, "point", 50_000),
+    (1.0, 2.0, 30, "point", 50_000),
+    (0.5, 1.0, 3, "plane", 200_000),
+)
 ICP_RELATIVE_CHANGE = 1e-5  # stop a round when fitness and RMSE change less than this
+ICP_TARGET_SAMPLES = 2_000_000  # truth points ICP pulls toward, at most
 
 
-def icp_refine(points: np.ndarray, target: np.ndarray, tau: float) -> tuple[np.ndarray, dict]:
-    """Rigid ICP of points onto target points (both already roughly aligned) in the rounds
-    of ICP_ROUNDS; the 4×4 transform and its fitness at τ on the last round's grid.
-
-    A fit that ends with fewer correspondences within τ than it started with is refused
-    (identity kept, `icp_refused` says so): on a near-cylinder, sliding along the axis and
-    turning about it are unobserved, and point-to-plane steps can drift along them until
-    the points leave the target."""
+def icp_refine(
+    points: np.ndarray, target: np.ndarray, normals: np.ndarray, tau: float, seed: int = 0
+) -> tuple[np.ndarray, dict]:
+    """Rigid ICP of points onto truth samples `target` (with their surface `normals`, both
+    already roughly aligned) in the rounds of ICP_ROUNDS: the 4×4 transform and what it
+    used. Whether to keep it is `keep_if_closer`'s call."""
     import open3d as o3d
 
     reg = o3d.pipelines.registration
-    grids = _voxel_grids(
-        o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points)),
-        o3d.geometry.PointCloud(o3d.utility.Vector3dVector(target)),
-        sorted({r[0] * tau for r in ICP_ROUNDS}),
-    )
+    vectors = o3d.utility.Vector3dVector
+    src = np.asarray(o3d.geometry.PointCloud(vectors(points)).voxel_down_sample(tau / 2).points)
+    # One seeded order: each round moves the first of it (the coarse rounds' draw nested
+    # in the last's).
+    src = src[np.random.default_rng(seed).permutation(len(src))[: max(r[4] for r in ICP_ROUNDS)]]
+    fine = o3d.geometry.PointCloud(vectors(target))
+    fine.normals = vectors(normals)
     move = np.eye(4)
-    for voxel, distance, iterations, kind in ICP_ROUNDS:
-        src, dst = grids[voxel * tau]
+    for voxel, distance, iterations, kind, n in ICP_ROUNDS:
         if kind == "plane":
-            search = o3d.geometry.KDTreeSearchParamHybrid(radius=2 * tau, max_nn=10)
-            dst.estimate_normals(search)
-            estimation = reg.TransformationEstimationPointToPlane()
+            dst, estimation = fine, reg.TransformationEstimationPointToPlane()
         else:
+            dst = o3d.geometry.PointCloud(fine.points).voxel_down_sample(voxel * tau)
             estimation = reg.TransformationEstimationPointToPoint()
         result = reg.registration_icp(
-            src,
+            o3d.geometry.PointCloud(vectors(src[:n])),
             dst,
             distance * tau,
             move,
@@ -108,40 +114,38 @@ def icp_refine(points: np.ndarray, target: np.ndarray, tau: float) -> tuple[np.n
             reg.ICPConvergenceCriteria(ICP_RELATIVE_CHANGE, ICP_RELATIVE_CHANGE, iterations),
         )
         move = np.asarray(result.transformation)
-    start = reg.evaluate_registration(src, dst, tau, np.eye(4))
-    # The last round matched within τ: its result is the fitness at τ of where it ended.
-    end = result if distance == 1.0 else reg.evaluate_registration(src, dst, tau, move)
-    refused = end.fitness < start.fitness
-    if refused:
-        move = np.eye(4)
-    kept = start if refused else end
-    info = {
-        "icp_fitness": float(kept.fitness),
-        "icp_rmse_m": float(kept.inlier_rmse),
-        "icp_start_fitness": float(start.fitness),
-        "icp_rotation_deg": float(
-            np.degrees(np.arccos(np.clip((np.trace(move[:3, :3]) - 1) / 2, -1, 1)))
-        ),
-        "icp_translation_m": float(np.linalg.norm(move[:3, 3])),
-        "icp_matrix": move.tolist(),
-        "icp_rounds": [list(r) for r in ICP_ROUNDS],  # voxel, distance (τ), iterations, kind
-        "icp_points": [len(src.points), len(dst.points)],
+    return move, {
+        "icp_rmse_m": float(result.inlier_rmse),  # the last round's correspondences
+        # voxel, distance (τ), iterations, kind, reconstruction points
+        "icp_rounds": [list(r) for r in ICP_ROUNDS],
+        "icp_points": [min(n, len(src)), len(fine.points)],
+        "icp_seed": seed,
     }
+
+
+def keep_if_closer(move: np.ndarray, info: dict, before, after, tau: float) -> bool:
+    """Refuse the ICP transform (identity kept; `icp_refused` says so) where it leaves a
+    smaller share of the reconstruction within τ of the truth surface than the alignment
+    it was given (`before`/`after`: distances to the truth): on a near-cylinder, sliding
+    along the axis and turning about it are unobserved, and ICP can drift along them.
+    Records the transform and both shares (`icp_start_fitness`, `icp_fitness`) in info."""
+    start = float((np.abs(before) < tau).mean()) if len(before) else 0.0
+    end = float((np.abs(after) < tau).mean()) if len(after) else 0.0
+    refused = end < start
     if refused:
         info["icp_refused"] = (
-            f"fitness {end.fitness:.3f} after ICP < {start.fitness:.3f} before: kept as aligned"
+            f"share within τ {end:.3f} after ICP < {start:.3f} before: kept as aligned"
         )
-    return move, info
-
-
-def _voxel_grids(src, dst, voxels: list[float]) -> dict[float, tuple]:
-    """Both clouds on each voxel grid, finest first, each coarser grid thinned from the
-    one before (a tenth of the cost of thinning the dense clouds every time)."""
-    out = {}
-    for v in voxels:
-        src, dst = src.voxel_down_sample(v), dst.voxel_down_sample(v)
-        out[v] = (src, dst)
-    return out
+        move = np.eye(4)
+    rotation = np.clip((np.trace(move[:3, :3]) - 1) / 2, -1, 1)
+    info.update(
+        icp_start_fitness=start,
+        icp_fitness=start if refused else end,
+        icp_rotation_deg=float(np.degrees(np.arccos(rotation))),
+        icp_translation_m=float(np.linalg.norm(move[:3, 3])),
+        icp_matrix=move.tolist(),
+    )
+    return refused
 
 
 def signed_deviation(points: np.ndarray, truth: Truth) -> np.ndarray:
@@ -154,6 +158,15 @@ def signed_deviation(points: np.ndarray, truth: Truth) -> np.ndarray:
     outward = near - truth.nearest_centreline_points(near)
     sign = np.sign(np.einsum("ij,ij->i", points - near, outward))
     return sign * np.linalg.norm(points - near, axis=1)
+
+
+def truth_normals(truth: Truth, points: np.ndarray) -> np.ndarray:
+    """The truth surface's normal at its point closest to each of `points`."""
+    import open3d as o3d
+
+    scene = raycasting_scene(*truth.surface())
+    query = o3d.core.Tensor(np.asarray(points, np.float32))
+    return scene.compute_closest_points(query)["primitive_normals"].numpy().astype(np.float64)
 
 
 @dataclass
@@ -172,27 +185,31 @@ def geometry_scores(
     sim: Similarity | None,
     tau: float,
     icp: bool = True,
-    target: np.ndarray | None = None,
+    target: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> GeometryResult:
     """geometry.* of a reconstruction: aligned by `sim` (None: as given), ICP at τ onto
-    `target` (truth points along the stretch the reconstruction covers; default: the
-    wall); and geometry_unrefined.*, the same before ICP, so a user sees what the
-    refinement moved."""
+    `target` (truth points along the stretch the reconstruction covers, and their
+    normals; default: the wall); and geometry_unrefined.*, the same before ICP, so a user
+    sees what the refinement moved."""
     alignment = "sim3 from the trajectory" if sim is not None else "none (as given)"
     params: dict = {"points": len(surface.points), "kind": surface.kind}
     if sim is not None:
         surface = surface.moved(sim)
         params["alignment_matrix"] = sim.matrix().tolist()
     unrefined: list[Metric] = []
+    dev, comp = _distances(truth, surface, wall)
     if icp and len(surface.points) >= 10:
-        dev, comp = _distances(truth, surface, wall)
+        if target is None:
+            target = wall, truth_normals(truth, wall)
         unrefined = _unrefined_metrics(dev, comp, tau, {"alignment": alignment, "tau_m": tau})
-        move, info = icp_refine(surface.points, wall if target is None else target, tau)
-        surface = surface.moved(Similarity(1.0, move[:3, :3], move[:3, 3]))
+        move, info = icp_refine(surface.points, *target, tau)
+        refined = surface.moved(Similarity(1.0, move[:3, :3], move[:3, 3]))
+        refined_dev = signed_deviation(refined.points, truth)
+        if not keep_if_closer(move, info, dev, refined_dev, tau):
+            surface, dev, comp = refined, refined_dev, refined.distance_from(wall)
         alignment += " + ICP at τ"
         params.update(info)
     params["alignment"] = alignment
-    dev, comp = _distances(truth, surface, wall)
     acc = np.abs(dev)
     a, g = distance_stats(acc), distance_stats(dev)
     f = fscore(acc, comp, tau)

@@ -22,17 +22,26 @@ import numpy as np
 from . import catalogue
 from .catalogue import Metric
 from .geometry import (
+    ICP_TARGET_SAMPLES,
+    SCORE_SAMPLES,
     GeometryResult,
     Surface,
     geometry_scores,
     icp_refine,
+    keep_if_closer,
     mesh_surface,
     signed_deviation,
 )
 from .metrics import calibration as cal_metrics
 from .metrics import panorama as pano_metrics
 from .metrics import profile
-from .metrics.surface import distance_stats, mesh_area, point_to_mesh, sample_mesh
+from .metrics.surface import (
+    distance_stats,
+    mesh_area,
+    point_to_mesh,
+    sample_triangles,
+    triangle_normals,
+)
 from .metrics.trajectory import (
     Similarity,
     ate_rmse,
@@ -178,15 +187,26 @@ def mesh_coverage_tolerance(truth: Truth) -> float:
 # the centreline's perimeters and the recall from nearest-sample filtering (2.6 % apart).
 
 
-def truth_wall_points(truth: Truth, s0: float, s1: float, spacing: float) -> np.ndarray:
-    """Points every `spacing` (area-weighted) on the traversed wall [s0, s1]: sampled on
-    the triangles that reach into the range only, then cut at the range exactly."""
+def truth_wall_points(
+    truth: Truth, s0: float, s1: float, spacing: float, most: int | None = None
+) -> np.ndarray:
+    """Points every `spacing` (area-weighted; at most `most`, then evenly sparser) on the
+    traversed wall [s0, s1]: sampled on the triangles that reach into the range only,
+    then cut at the range exactly."""
+    return truth_wall_samples(truth, s0, s1, spacing, most)[0]
+
+
+def truth_wall_samples(
+    truth: Truth, s0: float, s1: float, spacing: float, most: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """truth_wall_points and the truth's normal at each (its triangle's)."""
     vertices, triangles = truth.surface()
     tri_s, reach = truth.triangle_s()
-    near = (tri_s >= s0 - reach) & (tri_s <= s1 + reach)
-    pts = sample_mesh(vertices, triangles[near], spacing)
+    near = triangles[(tri_s >= s0 - reach) & (tri_s <= s1 + reach)]
+    pts, tri = sample_triangles(vertices, near, spacing, most=most)
     s = truth.project_to_centreline(pts)
-    return pts[(s >= s0) & (s <= s1)]
+    keep = (s >= s0) & (s <= s1)
+    return pts[keep], triangle_normals(vertices, near[tri[keep]])
 
 
 def traversed_area(truth: Truth, s0: float, s1: float) -> float:
@@ -214,7 +234,7 @@ def mesh_metrics(
     if area <= 0:
         return metrics
     tau = mesh_coverage_tolerance(truth)
-    wall = truth_wall_points(truth, *s_range, spacing=tau / 2)
+    wall = truth_wall_points(truth, *s_range, spacing=tau / 2, most=SCORE_SAMPLES)
     covered = point_to_mesh(wall, aligned, recon.triangles) < tau
     top = np.cos(truth.theta_of(wall)) > 0
     params = {
@@ -251,9 +271,10 @@ def geometry_metrics(
         surface = mesh_surface(recon.vertices, recon.triangles, own_tau)
     else:
         surface = Surface(recon.vertices, kind=recon.kind)
-    wall = truth_wall_points(truth, *s_range, spacing=tau / 2)
+    wall = truth_wall_points(truth, *s_range, spacing=tau / 2, most=SCORE_SAMPLES)
     moved = surface.points if sim is None else sim.apply(surface.points)
-    target = truth_wall_points(truth, *reach(truth, moved, tau), spacing=tau / 2)
+    stretch = reach(truth, moved, tau)
+    target = truth_wall_samples(truth, *stretch, spacing=tau / 2, most=ICP_TARGET_SAMPLES)
     result = geometry_scores(truth, surface, wall, sim, tau, target=target)
     for m in result.metrics:
         m.params["source"] = recon.source
@@ -513,16 +534,19 @@ def deviation_metrics(truth: Truth, prof: Profiles, align: Similarity) -> list[M
     points = np.concatenate([prof.ring(k, "points_world") for k in np.flatnonzero(usable)])
     points = align.apply(points[np.isfinite(points).all(1)])
     tau = truth.tolerance()
-    wall = truth_wall_points(truth, *traversed_range(truth, by_laser=True), spacing=tau / 2)
-    move, info = icp_refine(points, wall, tau)
-    dev = signed_deviation(points @ move[:3, :3].T + move[:3, 3], truth)
+    s_range = traversed_range(truth, by_laser=True)
+    wall = truth_wall_samples(truth, *s_range, spacing=tau / 2, most=ICP_TARGET_SAMPLES)
+    move, info = icp_refine(points, *wall, tau)
+    dev = signed_deviation(points, truth)
+    moved = signed_deviation(points @ move[:3, :3].T + move[:3, 3], truth)
+    if not keep_if_closer(move, info, dev, moved, tau):
+        dev = moved
     params = {
         "points": len(dev),
         "alignment": "rigid from the poses (centres and orientations) + ICP at τ (best fit)",
         "tau_m": tau,
         "pose_rotation": align.rotation.tolist(),
         "pose_translation_m": align.translation.tolist(),
-        "icp_matrix": move.tolist(),
         **info,
     }
     stats = distance_stats(dev)

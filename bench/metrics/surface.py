@@ -39,20 +39,40 @@ def point_to_mesh(points: np.ndarray, vertices: np.ndarray, triangles: np.ndarra
 MAX_SAMPLES = 5_000_000  # points on one mesh; more is asked only of a whole long pipe
 
 
-def sample_mesh(vertices: np.ndarray, triangles: np.ndarray, spacing: float, seed: int = 0):
-    """Points spread uniformly over a mesh, about one per spacing² (area-weighted)."""
+def sample_triangles(
+    vertices: np.ndarray,
+    triangles: np.ndarray,
+    spacing: float,
+    seed: int = 0,
+    most: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Points spread uniformly over a mesh, about one per spacing² (area-weighted), and the
+    triangle each lies on. At most `most` (then evenly sparser, as asked: a share of
+    distances within τ needs no more), else at most MAX_SAMPLES (said in the log)."""
     a, b, c = (vertices[triangles[:, k]] for k in range(3))
     areas = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    wanted = max(1, areas.sum() / spacing**2)
-    n = int(min(MAX_SAMPLES, wanted))
-    if n < wanted:
+    wanted = max(1, int(areas.sum() / spacing**2))
+    n = min(wanted, most or MAX_SAMPLES)
+    if most is None and n < wanted:
         log.warning("sampling %.3g points at most of the %.3g asked for", n, wanted)
     rng = np.random.default_rng(seed)
     tri = rng.choice(len(areas), n, p=areas / areas.sum())
     u, v = rng.random(n), rng.random(n)
     flip = u + v > 1
     u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
-    return a[tri] + u[:, None] * (b - a)[tri] + v[:, None] * (c - a)[tri]
+    return a[tri] + u[:, None] * (b - a)[tri] + v[:, None] * (c - a)[tri], tri
+
+
+def sample_mesh(vertices: np.ndarray, triangles: np.ndarray, spacing: float, seed: int = 0):
+    """Points spread uniformly over a mesh, about one per spacing² (area-weighted)."""
+    return sample_triangles(vertices, triangles, spacing, seed)[0]
+
+
+def triangle_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Unit normal of each triangle (the winding's side)."""
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    n = np.cross(b - a, c - a)
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
 
 
 def mesh_area(vertices: np.ndarray, triangles: np.ndarray) -> float:

@@ -124,13 +124,11 @@ def test_the_heatmap_shows_the_missing_quarter(truth, setup, samples):
     assert left[:, :q].mean() > left[:, q:].mean() + 50  # bright where the wall is missing
 
 
-def test_icp_never_ends_with_fewer_correspondences_than_it_started_with():
+def test_icp_never_ends_with_fewer_points_within_tau_than_it_started_with():
     """A short band of noisy rings on a cylinder: sliding along the axis and turning about
-    it are unobserved, so the fit may drift; whatever it does, the transform it returns
-    keeps at least the correspondences within τ of the alignment it was given."""
-    import open3d as o3d
-
-    from bench.geometry import ICP_ROUNDS, icp_refine
+    it are unobserved, so the fit may drift; whatever it does, the transform kept leaves
+    at least the share of points within τ of the wall that the given alignment had."""
+    from bench.geometry import icp_refine, keep_if_closer
 
     rng = np.random.default_rng(3)
     r, tau = 0.01, 0.0002
@@ -140,13 +138,34 @@ def test_icp_never_ends_with_fewer_correspondences_than_it_started_with():
     points = np.c_[x, radius * np.cos(phi), radius * np.sin(phi)]
     gx, gp = np.meshgrid(np.arange(-0.0005, 0.0051, tau / 2), np.linspace(0, 2 * math.pi, 600))
     target = np.c_[gx.ravel(), r * np.cos(gp.ravel()), r * np.sin(gp.ravel())]
-    move, info = icp_refine(points, target, tau)
-    src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    dst = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(target))
-    # On the grid ICP ends on (its last round's voxels), where icp_fitness is measured.
-    voxel = ICP_ROUNDS[-1][0] * tau
-    src, dst = src.voxel_down_sample(voxel), dst.voxel_down_sample(voxel)
-    after = o3d.pipelines.registration.evaluate_registration(src, dst, tau, move)
-    assert after.fitness >= info["icp_start_fitness"] - 1e-9
-    assert info["icp_fitness"] == pytest.approx(after.fitness, abs=1e-9)
-    assert ("icp_refused" in info) == np.allclose(move, np.eye(4))
+    normals = np.c_[np.zeros(gp.size), np.cos(gp.ravel()), np.sin(gp.ravel())]
+
+    def off_wall(p):  # distance to the cylinder itself
+        return np.hypot(p[:, 1], p[:, 2]) - r
+
+    move, info = icp_refine(points, target, normals, tau)
+    refused = keep_if_closer(
+        move, info, off_wall(points), off_wall(points @ move[:3, :3].T + move[:3, 3]), tau
+    )
+    kept = np.eye(4) if refused else move
+    after = (np.abs(off_wall(points @ kept[:3, :3].T + kept[:3, 3])) < tau).mean()
+    assert after >= info["icp_start_fitness"] - 1e-12
+    assert info["icp_fitness"] == pytest.approx(after, abs=1e-12)
+    assert info["icp_start_fitness"] == pytest.approx((np.abs(off_wall(points)) < tau).mean())
+    assert ("icp_refused" in info) == refused
+    assert np.allclose(info["icp_matrix"], kept)
+
+
+def test_keep_if_closer_refuses_a_transform_that_moves_points_off_the_wall():
+    from bench.geometry import keep_if_closer
+
+    move = np.eye(4)
+    move[:3, 3] = [0.001, 0, 0]
+    info: dict = {}
+    assert keep_if_closer(move, info, np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 1.0]), 0.5)
+    assert info["icp_matrix"] == np.eye(4).tolist() and info["icp_translation_m"] == 0.0
+    assert info["icp_start_fitness"] == info["icp_fitness"] == pytest.approx(2 / 3)
+    assert "0.333 after ICP < 0.667 before" in info["icp_refused"]
+    info = {}
+    assert not keep_if_closer(move, info, np.array([1.0, 1.0]), np.array([0.0, 1.0]), 0.5)
+    assert info["icp_translation_m"] == pytest.approx(0.001) and info["icp_fitness"] == 0.5
