@@ -46,7 +46,6 @@ from .metrics.trajectory import (
     Similarity,
     ate_rmse,
     path_length,
-    rigid_from_poses,
     rpe_per_metre,
     sim3_from_poses,
 )
@@ -397,7 +396,8 @@ def profile_metrics(truth: Truth, prof: Profiles, traj: Trajectory | None) -> li
     ]
     align = None
     if traj is not None and len(traj.frames) and usable.any():
-        align = rigid_from_poses(traj.poses, truth.poses[traj.frames])
+        lever = float(np.median(truth.sizes())) / 2
+        align = sim3_from_poses(traj.poses, truth.poses[traj.frames], lever, with_scale=False)
     metrics += ring_metrics(truth, prof, np.flatnonzero(usable), align)
     if prof.laser is not None and truth.laser is not None:
         metrics += calibration_metrics(prof.laser, truth.laser)

@@ -51,18 +51,25 @@ def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool = True) -> Simila
     return Similarity(scale, rot, mu_d - scale * rot @ mu_s)
 
 
-def sim3_from_poses(est_poses: np.ndarray, true_poses: np.ndarray, lever: float) -> Similarity:
-    """The similarity taking estimated world_from_cam poses onto the truth's, from the
-    centres and the orientations: Umeyama over each camera centre and the tips of its
-    three axes, `lever` metres long in the truth (lever / s in the estimate, s the
-    centres' scale). In a straight pipe the centres are nearly collinear and leave the
-    roll about the pipe's axis free (11° on `tiny`); the axes fix it, weighted as a turn
-    matters at `lever` (the pipe's radius: where the wall is). Falls back to scale 1
+def sim3_from_poses(
+    est_poses: np.ndarray, true_poses: np.ndarray, lever: float, with_scale: bool = True
+) -> Similarity:
+    """The similarity (with_scale=False: the rigid motion) taking estimated world_from_cam
+    poses onto the truth's, from the centres and the orientations: Umeyama over each
+    camera centre and the tips of its three axes, `lever` metres long in the truth
+    (lever / s in the estimate, s the centres' scale). In a straight pipe (or a robot's
+    linear steps) the centres are nearly collinear and leave the roll about the line free
+    (11° on `tiny`); the axes fix it, weighted as a turn matters at `lever` (the pipe's
+    radius: where the wall is). Well posed from a single pose; falls back to scale 1
     where the centres do not spread (a probe that did not move)."""
     est_poses, true_poses = np.asarray(est_poses, float), np.asarray(true_poses, float)
+    if len(est_poses) == 0:
+        raise ValueError("alignment needs at least one pose")
     c_est, c_true = est_poses[:, :3, 3], true_poses[:, :3, 3]
     spread = float(((c_est - c_est.mean(0)) ** 2).sum(1).mean())
-    scale = umeyama(c_est, c_true, with_scale=True).scale if spread > 0 else 1.0
+    scale = 1.0
+    if with_scale and spread > 0 and len(est_poses) >= 3:
+        scale = umeyama(c_est, c_true, with_scale=True).scale
     if not np.isfinite(scale) or scale <= 0:
         scale = 1.0
 
@@ -106,19 +113,3 @@ def rpe_per_metre(est_poses: np.ndarray, true_poses: np.ndarray, segment: float)
         delta = np.linalg.inv(rel_t) @ rel_e
         errs.append(np.linalg.norm(delta[:3, 3]) / (s[j] - s[i]))
     return float(np.sqrt(np.mean(np.square(errs)))) if errs else float("nan")
-
-
-def rigid_from_poses(est_poses: np.ndarray, true_poses: np.ndarray) -> Similarity:
-    """The rigid motion taking estimated world_from_cam poses onto the truth's, from the
-    orientations as well as the centres: well posed even where the centres are collinear
-    (a straight pipe, a robot's linear steps), where the centres alone leave the roll
-    about the line free. Rotation: the chordal mean of R_true · R_est⁻¹; translation:
-    the mean offset of the centres after it."""
-    est_poses, true_poses = np.asarray(est_poses, float), np.asarray(true_poses, float)
-    if len(est_poses) == 0:
-        raise ValueError("alignment needs at least one pose")
-    m = np.einsum("nij,nkj->ik", true_poses[:, :3, :3], est_poses[:, :3, :3])
-    u, _, vt = np.linalg.svd(m)
-    rot = u @ np.diag([1, 1, np.linalg.det(u @ vt)]) @ vt
-    t = (true_poses[:, :3, 3] - est_poses[:, :3, 3] @ rot.T).mean(0)
-    return Similarity(1.0, rot, t)

@@ -59,10 +59,10 @@ def test_axis_angle():
     )
 
 
-def test_rigid_from_poses_recovers_the_roll_of_a_straight_line_of_cameras():
+def test_the_rigid_pose_alignment_recovers_the_roll_of_a_straight_line_of_cameras():
     from scipy.spatial.transform import Rotation
 
-    from bench.metrics.trajectory import rigid_from_poses
+    from bench.metrics.trajectory import sim3_from_poses
 
     n = 10
     truth = np.tile(np.eye(4), (n, 1, 1))
@@ -71,7 +71,8 @@ def test_rigid_from_poses_recovers_the_roll_of_a_straight_line_of_cameras():
     move[:3, :3] = Rotation.from_euler("zyx", [11, 2, -1], degrees=True).as_matrix()
     move[:3, 3] = [0.01, -0.02, 0.3]
     est = np.linalg.inv(move) @ truth  # the same cameras in another frame
-    found = rigid_from_poses(est, truth)
+    found = sim3_from_poses(est, truth, lever=0.01, with_scale=False)
+    assert found.scale == 1.0
     np.testing.assert_allclose(found.rotation, move[:3, :3], atol=1e-12)
     np.testing.assert_allclose(found.translation, move[:3, 3], atol=1e-12)
 
