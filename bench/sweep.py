@@ -32,6 +32,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from formats.errors import BoreBenchError
 from formats.layout import RUN
 from formats.names import folder_name
+from formats.threads import job_environment
 from formats.versions import git_commit
 
 log = logging.getLogger(__name__)
@@ -68,6 +69,9 @@ class Matrix(BaseModel):
     set: dict[str, list[str]] = Field(default_factory=dict)
     timeout_s: float = Field(3600.0, gt=0)
     retries: int = Field(1, ge=0)
+    # Threads each job's steps may use (formats.threads), e.g. 1 with as many workers as
+    # cores; default: every core.
+    job_threads: int | None = Field(None, ge=1)
 
 
 def load_matrix(path: Path) -> Matrix:
@@ -126,6 +130,7 @@ class Job:
     render: dict[str, Any] = field(default_factory=dict)
     timeout_s: float = 3600.0
     set: tuple[str, ...] = ()
+    threads: int | None = None
 
     @property
     def key(self) -> str:
@@ -135,7 +140,15 @@ class Job:
 def expand(matrix: Matrix) -> list[Job]:
     render = matrix.render.model_dump(exclude_none=True)
     return [
-        Job(scene, method, seed, render, matrix.timeout_s, tuple(matrix.set.get(scene, [])))
+        Job(
+            scene,
+            method,
+            seed,
+            render,
+            matrix.timeout_s,
+            tuple(matrix.set.get(scene, [])),
+            matrix.job_threads,
+        )
         for scene in matrix.scenes
         for method in matrix.methods
         for seed in matrix.seeds
@@ -163,7 +176,9 @@ def die_with_parent() -> None:
         os._exit(1)
 
 
-def _step(args: list[str], deadline: float, log_file: Path) -> tuple[bool, str, bool]:
+def _step(
+    args: list[str], deadline: float, log_file: Path, threads: int | None = None
+) -> tuple[bool, str, bool]:
     """Run `borebench ARGS` until the deadline; (ok, reason, killed by a signal)."""
     remaining = deadline - time.monotonic()
     if remaining <= 0:
@@ -172,7 +187,7 @@ def _step(args: list[str], deadline: float, log_file: Path) -> tuple[bool, str, 
         # The step must not outlive the worker that started it (a killed Dask worker); the
         # CLI arranges that itself (no preexec_fn: forking a threaded process for Python
         # code can deadlock the child).
-        env = {**os.environ, DIE_WITH_PARENT: str(os.getpid())}
+        env = {**os.environ, **job_environment(threads), DIE_WITH_PARENT: str(os.getpid())}
         proc = subprocess.Popen(
             [str(BOREBENCH), *args], stdout=out, stderr=subprocess.STDOUT, env=env
         )
@@ -259,14 +274,18 @@ def run_job(job: Job, sweep_dir: str) -> dict[str, Any]:
     ok, reason, killed = True, "", False
     with _locked(root / "datasets" / f".{dataset.name}.lock"):
         if not (dataset / "metadata.json").is_file():
-            ok, reason, killed = _step(_render_args(job, dataset), deadline, log_file)
+            ok, reason, killed = _step(_render_args(job, dataset), deadline, log_file, job.threads)
     scores = None
     # Two sweeps on one folder share run folders: one job at a time in each.
     with _locked(run.parent / f".{run.name}.lock"):
         if ok:
-            ok, reason, killed = _step(reconstruct_args(job, dataset, run), deadline, log_file)
+            ok, reason, killed = _step(
+                reconstruct_args(job, dataset, run), deadline, log_file, job.threads
+            )
         if ok:
-            ok, reason, killed = _step(["score", str(dataset), str(run)], deadline, log_file)
+            ok, reason, killed = _step(
+                ["score", str(dataset), str(run)], deadline, log_file, job.threads
+            )
             if ok:
                 scores = json.loads((run / RUN.scores).read_text())
         run_json = _read_json(run / RUN.run)

@@ -23,6 +23,7 @@ from formats.files import atomic_path, write_json
 from formats.laser import read_laser
 from formats.layout import DATASET, RUN
 from formats.observed import read_camera, read_inspection
+from formats.threads import held_to
 
 from .laser_geometry import RingConf, scan_for
 from .laser_video import video_rings
@@ -84,7 +85,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
         camera, laser, insp.diameter / 2, conf.n_angles, conf.step_px, conf.band, conf.margin_px
     )
     frames, radii = [], []
-    for index, radius in video_rings(inputs["video"], scan, conf.ring(), conf.threads):
+    for index, radius in video_rings(inputs["video"], scan, conf.ring(), held_to(conf.threads)):
         frames.append(index)
         radii.append(radius.astype(np.float32))
     if not frames:

@@ -24,6 +24,7 @@ from formats.errors import InputError
 from formats.files import read_json_object, write_json
 from formats.layout import RUN
 from formats.observed import read_camera
+from formats.threads import held_to
 
 from .equirect import equirect_pixels
 from .stage import Produced, StageConf, timed
@@ -96,6 +97,7 @@ def _extract(conf: Conf, db: Path, views_dir: Path, views: dict[str, Any]) -> No
     reader.camera_model = first["model"]
     reader.camera_params = ",".join(f"{p:.10g}" for p in first["params"])
     extraction = pycolmap.FeatureExtractionOptions()
+    extraction.num_threads = held_to(-1)
     extraction.sift.max_num_features = conf.max_features
     extraction.sift.first_octave = conf.first_octave
     extraction.sift.peak_threshold = conf.peak_threshold
@@ -114,6 +116,7 @@ def _match(conf: Conf, db: Path) -> None:
     pairing.quadratic_overlap = False
     pairing.expand_rig_images = conf.expand_rig
     matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = held_to(-1)
     matching.rig_verification = True
     # One centre: views of the same panorama have no parallax to verify.
     matching.skip_image_pairs_in_same_frame = True
@@ -150,6 +153,7 @@ def _match_within_panoramas(conf: Conf, db: Path, views: dict, frames: list[str]
     pairing = pycolmap.ImportedPairingOptions()
     pairing.match_list_path = str(listing)
     matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = held_to(-1)
     matching.rig_verification = True
     pycolmap.match_image_pairs(db, pairing_options=pairing, matching_options=matching)
     return len(pairs) * len(frames)
@@ -159,6 +163,7 @@ def _map(conf: Conf, db: Path, views_dir: Path, models: Path) -> dict:
     if conf.mapper == "global":
         options = pycolmap.GlobalPipelineOptions()
         options.random_seed = 0
+        options.num_threads = held_to(-1)
         options.mapper.refine_sensor_from_rig = False
         ba = options.mapper.bundle_adjustment
         ba.refine_focal_length = ba.refine_principal_point = ba.refine_extra_params = False
@@ -170,6 +175,7 @@ def _map(conf: Conf, db: Path, views_dir: Path, models: Path) -> dict:
     options.ba_refine_principal_point = False
     options.ba_refine_extra_params = False
     options.random_seed = 0  # reproducible runs
+    options.num_threads = held_to(-1)
     return pycolmap.incremental_mapping(db, views_dir, models, options=options)
 
 

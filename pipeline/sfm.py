@@ -23,6 +23,7 @@ from formats.images import write_png
 from formats.layout import DATASET, RUN
 from formats.names import frame_index, frame_name, frame_names
 from formats.observed import read_camera
+from formats.threads import held_to
 from formats.video import read_frames
 
 from .colmap_model import link_frames
@@ -101,7 +102,7 @@ def _extract(conf: Conf, db: Path, images: Path, camera: pycolmap.Camera, names:
     reader.camera_model = camera.model.name
     reader.camera_params = ",".join(f"{p:.10g}" for p in camera.params)
     extraction = pycolmap.FeatureExtractionOptions()
-    extraction.num_threads = conf.threads
+    extraction.num_threads = held_to(conf.threads)
     extraction.sift.max_num_features = conf.max_features
     extraction.sift.first_octave = conf.first_octave
     pycolmap.extract_features(
@@ -116,7 +117,7 @@ def _extract(conf: Conf, db: Path, images: Path, camera: pycolmap.Camera, names:
 
 def _match(conf: Conf, db: Path) -> None:
     matching = pycolmap.FeatureMatchingOptions()
-    matching.num_threads = conf.threads
+    matching.num_threads = held_to(conf.threads)
     matching.guided_matching = conf.guided_matching
     if conf.pairing == "exhaustive":
         pycolmap.match_exhaustive(db, matching_options=matching)
@@ -128,7 +129,9 @@ def _match(conf: Conf, db: Path) -> None:
 
 def _map(conf: Conf, db: Path, images: Path, models: Path) -> dict:
     if conf.mapper == "global":
-        return pycolmap.global_mapping(db, images, models)
+        options = pycolmap.GlobalPipelineOptions()
+        options.num_threads = held_to(conf.threads)
+        return pycolmap.global_mapping(db, images, models, options)
     options = pycolmap.IncrementalPipelineOptions()
     options.min_num_matches = conf.min_matches
     refine = conf.refine_intrinsics
@@ -145,7 +148,7 @@ def _map(conf: Conf, db: Path, images: Path, models: Path) -> dict:
     options.mapper.filter_min_tri_angle = conf.tri_min_angle_deg
     options.mapper.max_reg_trials = conf.max_reg_trials
     options.random_seed = 0  # reproducible runs
-    options.num_threads = conf.threads
+    options.num_threads = held_to(conf.threads)
     return pycolmap.incremental_mapping(db, images, models, options=options)
 
 
@@ -236,6 +239,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
         "filled_frames": filled,
         "timings_s": timings,
         "mapper": conf.mapper,
+        "threads": held_to(conf.threads),  # -1: every core
     }
     model_dir = work / "model"
     model_dir.mkdir()

@@ -17,7 +17,7 @@ QUICK = (
     "test_score_cost.py",
     "test_unwrap_throughput.py",
 )
-# Left to `scripts/perf.sh`: test_sweep_scaling.py (two real Dask sweeps of four jobs,
+# Left to `scripts/perf.sh`: test_sweep_scaling.py (two real Dask sweeps of six jobs,
 # 3–4 min here; the sweep path it times runs in test_sweep_cli.py). It is still
 # collected below, so an edit that breaks its imports or fixtures fails here.
 

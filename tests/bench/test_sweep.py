@@ -3,6 +3,9 @@ one job made to fail."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import pytest
 
 from bench.history import History
@@ -50,8 +53,6 @@ def test_matrix_expands_to_every_scene_method_and_seed(tmp_path):
 
 @pytest.mark.parametrize("name", ["quick", "nightly", "nightly-360", "nightly-laser"])
 def test_shipped_matrices_load(name):
-    from pathlib import Path
-
     import bench
 
     matrix = load_matrix(Path(bench.__file__).parent / f"{name}.toml")
@@ -78,7 +79,7 @@ def test_dask_sweep_records_a_failure_and_resumes(tmp_path):
         write(
             tmp_path / "m.toml",
             f'name = "dask-test"\nscenes = ["tiny", "{broken}"]\n'
-            'methods = ["videoscope-unwrap"]\nseeds = [7]\n[render]\nspp = 4\n',
+            'methods = ["videoscope-unwrap"]\nseeds = [7]\njob_threads = 1\n[render]\nspp = 4\n',
         )
     )
     out = tmp_path / "sweep"
@@ -91,6 +92,9 @@ def test_dask_sweep_records_a_failure_and_resumes(tmp_path):
         assert jobs[str(broken)]["status"] == "failed" and jobs[str(broken)]["reason"]
         names = {m["name"] for m in history.metrics(sweep_id) if m["scene"] == "tiny"}
         assert "surface.panorama_coverage" in names
+    # The job was held to its one thread (the matrix's job_threads): pycolmap was told so.
+    sfm = json.loads((Path(jobs["tiny"]["run_dir"]) / "sfm.json").read_text())
+    assert sfm["threads"] == 1
     # Again: the finished job is skipped, the failed one tried again (and fails again).
     again = run_sweep(matrix, out, workers=1)
     assert (again.skipped, again.done, again.failed) == (1, 0, 1)

@@ -1,0 +1,39 @@
+"""How many threads one process may use. A sweep that holds each job to its cores sets
+BOREBENCH_THREADS (and OpenMP's and the BLAS libraries' own variables, read when they
+load) in the job's environment; the renderer (Dr.Jit), the video encoder, OpenCV and
+pycolmap's stages keep to it. Unset: every core."""
+
+from __future__ import annotations
+
+import os
+
+from .errors import InputError
+
+THREADS_ENV = "BOREBENCH_THREADS"
+# Read by the libraries themselves when they load: OpenMP (Open3D), OpenBLAS, MKL.
+LIBRARY_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def thread_budget() -> int | None:
+    """The job's thread budget from the environment, or None (every core)."""
+    value = os.environ.get(THREADS_ENV, "").strip()
+    if not value:
+        return None
+    if not value.isdigit() or int(value) < 1:
+        raise InputError(f"environment {THREADS_ENV}={value!r}: expected a whole number ≥ 1")
+    return int(value)
+
+
+def held_to(requested: int) -> int:
+    """`requested` threads (-1: every core) within the budget, if there is one."""
+    budget = thread_budget()
+    if budget is None:
+        return requested
+    return budget if requested < 1 else min(requested, budget)
+
+
+def job_environment(threads: int | None) -> dict[str, str]:
+    """Environment variables that hold a child process to `threads` (None: nothing)."""
+    if threads is None:
+        return {}
+    return {THREADS_ENV: str(threads), **dict.fromkeys(LIBRARY_ENV, str(threads))}

@@ -1,0 +1,49 @@
+"""The job thread budget (formats.threads): read from the environment, kept by the
+stages, handed to a sweep's steps."""
+
+from __future__ import annotations
+
+import pytest
+
+from formats.errors import InputError
+from formats.threads import THREADS_ENV, held_to, job_environment, thread_budget
+
+
+def test_without_a_budget_every_request_stands(monkeypatch):
+    monkeypatch.delenv(THREADS_ENV, raising=False)
+    assert thread_budget() is None
+    assert held_to(-1) == -1 and held_to(4) == 4
+
+
+def test_a_budget_holds_every_core_and_larger_requests_to_it(monkeypatch):
+    monkeypatch.setenv(THREADS_ENV, "1")
+    assert thread_budget() == 1
+    assert held_to(-1) == 1 and held_to(2) == 1
+    monkeypatch.setenv(THREADS_ENV, "3")
+    assert held_to(2) == 2  # a smaller request stays
+
+
+@pytest.mark.parametrize("value", ["0", "two", "-1", "1.5"])
+def test_a_bad_budget_is_one_line_naming_the_variable(monkeypatch, value):
+    monkeypatch.setenv(THREADS_ENV, value)
+    with pytest.raises(InputError, match=rf"{THREADS_ENV}=.*whole number ≥ 1"):
+        thread_budget()
+
+
+def test_the_job_environment_sets_the_libraries_own_variables_too():
+    assert job_environment(None) == {}
+    env = job_environment(1)
+    assert env[THREADS_ENV] == env["OMP_NUM_THREADS"] == env["OPENBLAS_NUM_THREADS"] == "1"
+
+
+def test_a_matrix_hands_its_job_threads_to_every_job(tmp_path):
+    from bench.sweep import expand, load_matrix
+
+    path = tmp_path / "m.toml"
+    path.write_text('name = "m"\nscenes = ["tiny"]\nmethods = ["videoscope-unwrap"]\n')
+    assert {j.threads for j in expand(load_matrix(path))} == {None}
+    path.write_text(path.read_text() + "seeds = [1, 2]\njob_threads = 1\n")
+    assert {j.threads for j in expand(load_matrix(path))} == {1}
+    path.write_text(path.read_text().replace("job_threads = 1", "job_threads = 0"))
+    with pytest.raises(Exception, match="job_threads"):
+        load_matrix(path)
