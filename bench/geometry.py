@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from formats.threads import held_to
+
 from .catalogue import Metric
 from .metrics.surface import (
     distance_stats,
@@ -51,7 +53,7 @@ class Surface:
             return point_to_mesh(query, self.vertices, self.triangles)
         from scipy.spatial import cKDTree
 
-        return cKDTree(self.points).query(query, workers=-1)[0]
+        return cKDTree(self.points).query(query, workers=held_to(-1))[0]
 
 
 def mesh_surface(vertices: np.ndarray, triangles: np.ndarray, tau: float) -> Surface:

@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from formats.threads import hold_libraries
+
 from . import catalogue
 from .catalogue import Metric
 from .geometry import (
@@ -701,6 +703,7 @@ def score_run(
     from .outputs import load_run
     from .truth import load_truth
 
+    hold_libraries("cv2", "open3d")
     outputs = load_run(dataset, run)
     if outputs.status != "complete" and not allow_failed:
         reason = outputs.cost.get("reason") or "no reason recorded"
@@ -724,6 +727,7 @@ def score_files(dataset, **files: Any) -> tuple[dict[str, Any], Scored, Truth]:
     from .outputs import load_files
     from .truth import load_truth
 
+    hold_libraries("cv2", "open3d")
     truth = load_truth(dataset)
     outputs = load_files(dataset, truth, **files)
     scored = score(truth, outputs)

@@ -18,6 +18,7 @@ from formats.laser import read_laser
 from formats.layout import DATASET
 from formats.names import frame_name
 from formats.observed import camera_from_json
+from formats.threads import held_to
 from formats.tum import read_tum
 
 
@@ -62,7 +63,7 @@ class Truth:
 
         if self._tree is None:
             self._tree = cKDTree(np.asarray(self.centreline["points"]))
-        return self._tree.query(np.atleast_2d(points), workers=-1)[1]
+        return self._tree.query(np.atleast_2d(points), workers=held_to(-1))[1]
 
     def nearest_centreline_points(self, points: np.ndarray) -> np.ndarray:
         return np.asarray(self.centreline["points"])[self._nearest_sample(points)]

@@ -1,7 +1,8 @@
 """How many threads one process may use. A sweep that holds each job to its cores sets
 BOREBENCH_THREADS (and OpenMP's and the BLAS libraries' own variables, read when they
-load) in the job's environment; the renderer (Dr.Jit), the video encoder, OpenCV and
-pycolmap's stages keep to it. Unset: every core."""
+load) in the job's environment; Dr.Jit, OpenCV, Open3D (oneTBB), SciPy's trees and
+pycolmap's stages keep to it. The video encoder keeps its fixed 2 threads (x264's output
+depends on its thread count). Unset: every core."""
 
 from __future__ import annotations
 
@@ -37,3 +38,23 @@ def job_environment(threads: int | None) -> dict[str, str]:
     if threads is None:
         return {}
     return {THREADS_ENV: str(threads), **dict.fromkeys(LIBRARY_ENV, str(threads))}
+
+
+def hold_libraries(*names: str) -> None:
+    """Hold the thread pools of the named libraries ("cv2", "open3d", "drjit") within the
+    budget, if there is one; pycolmap takes its threads from its options."""
+    budget = thread_budget()
+    if budget is None:
+        return
+    if "cv2" in names:
+        import cv2
+
+        cv2.setNumThreads(budget)
+    if "open3d" in names:
+        import open3d  # oneTBB: no environment variable holds it
+
+        open3d.utility.set_max_threads(budget)
+    if "drjit" in names:
+        import drjit  # a frame is bitwise the same at any thread count
+
+        drjit.set_thread_count(budget)

@@ -23,7 +23,7 @@ from formats.errors import InputError
 from formats.files import read_json_object, write_json
 from formats.layout import DATASET, RUN
 from formats.observed import observed_dir, observed_hash, read_camera, read_inspection
-from formats.threads import thread_budget
+from formats.threads import hold_libraries
 from formats.versions import versions
 from formats.video import check_video
 
@@ -190,24 +190,13 @@ def check_observed(source: Path) -> Path:
     return observed
 
 
-def hold_opencv_threads() -> None:
-    """OpenCV's thread pool within the job's budget (formats.threads), if there is one;
-    pycolmap's stages take theirs from their options, Open3D and BLAS from the
-    environment the sweep set."""
-    budget = thread_budget()
-    if budget is not None:
-        import cv2
-
-        cv2.setNumThreads(budget)
-
-
 def reconstruct(
     source: Path, method: str, out: Path, changes: dict[str, dict[str, Any]] | None = None
 ) -> RunResult:
     """Run `method` on a dataset (or a folder of observed files) into the run folder `out`."""
     observed = check_observed(source)
     steps = plan(method, changes)
-    hold_opencv_threads()
+    hold_libraries("cv2", "open3d")  # pycolmap: its stages' options
     conf = method_record(method, steps)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

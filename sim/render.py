@@ -29,7 +29,7 @@ from formats.images import read_png, write_png
 from formats.laser import write_stripe
 from formats.layout import DATASET
 from formats.names import frame_name
-from formats.threads import thread_budget
+from formats.threads import hold_libraries
 from formats.versions import versions
 from formats.video import write_video
 
@@ -160,16 +160,6 @@ def sensor_image(at_unit, factor: float, cam, valid: np.ndarray, rng) -> np.ndar
     return image
 
 
-def hold_renderer_threads() -> None:
-    """Dr.Jit's LLVM thread pool within the job's budget (formats.threads), if there is
-    one: a frame is bitwise the same at any thread count."""
-    budget = thread_budget()
-    if budget is not None:
-        import drjit as dr
-
-        dr.set_thread_count(budget)
-
-
 def render_dataset(
     spec: Spec,
     out: Path,
@@ -185,7 +175,7 @@ def render_dataset(
     # Refusals first (no variant, too many frames, too large an atlas): nothing written.
     variant = select_variant(variant)
     check_budget(spec)
-    hold_renderer_threads()
+    hold_libraries("drjit", "cv2")
     partial = _prepare_partial(out, spec_hash, overwrite)
     t0 = time.perf_counter()
     times = frame_times(spec)

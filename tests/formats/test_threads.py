@@ -47,3 +47,20 @@ def test_a_matrix_hands_its_job_threads_to_every_job(tmp_path):
     path.write_text(path.read_text().replace("job_threads = 1", "job_threads = 0"))
     with pytest.raises(Exception, match="job_threads"):
         load_matrix(path)
+
+
+def test_a_budget_holds_the_libraries_thread_pools():
+    """In a fresh process (the limits are process-wide): OpenCV, Open3D and Dr.Jit."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "from formats.threads import hold_libraries; hold_libraries('cv2', 'open3d', 'drjit');"
+        "import cv2, open3d, drjit;"
+        "print(cv2.getNumThreads(), open3d.utility.get_max_threads(), drjit.thread_count())"
+    )
+    env = {**os.environ, THREADS_ENV: "1"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["1", "1", "1"]
