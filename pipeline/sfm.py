@@ -14,12 +14,13 @@ import shutil
 from pathlib import Path
 from typing import Literal
 
+import numpy as np
 import pycolmap
 from pydantic import Field
 
 from formats.errors import InputError
 from formats.files import write_json
-from formats.images import write_png
+from formats.images import read_png, write_png
 from formats.layout import DATASET, RUN
 from formats.names import frame_index, frame_name, frame_names
 from formats.observed import read_camera
@@ -58,6 +59,15 @@ class Conf(StageConf):
     pairing: which frames are matched: those within `overlap` in video order, or every
     pair (`exhaustive`, for an unordered photo set such as a ring around an object);
     guided_matching: COLMAP's matching again under each pair's two-view geometry.
+    denoise_sigma_px / contrast_clip: features are detected on copies of the frames
+    smoothed by a Gaussian of this σ and given local contrast (CLAHE on the lightness,
+    this clip limit, 8×8 tiles; 0 for neither): on pale, plain walls under render or
+    sensor noise, SIFT's difference-of-Gaussian peaks are noise or below its threshold.
+    On `tiny` at 4 spp, seeds 7–12, COLMAP's detection registered 20, 7, 11, 20, 20 and
+    0 of 20 frames; both together 20 of 20 at every seed (either alone: 2–20). The
+    model's colours and every later stage use the frames as they are. peak_threshold:
+    SIFT's (COLMAP's 0.0067; 0.002 also registered every seed, but on copper-15mm its
+    extra features made matching 18× slower).
     threads: threads of extraction, matching and mapping (-1: every core). With 1 and
     the fixed random seed a run repeats exactly (docs/scoring.md, run-to-run spread);
     with several, the order in which threads finish changes the result a little.
@@ -76,6 +86,9 @@ class Conf(StageConf):
     tri_min_angle_deg: float = Field(0.75, gt=0)
     max_reg_trials: int = Field(6, ge=1)
     first_octave: int = Field(-1, ge=-1)
+    denoise_sigma_px: float = Field(1.0, ge=0)
+    contrast_clip: float = Field(2.0, ge=0)
+    peak_threshold: float = Field(0.02 / 3, gt=0)  # COLMAP's
     fill_rounds: int = Field(2, ge=0)
     fill_max_frames: int = Field(200, ge=0)
     threads: int = Field(-1, ge=-1)
@@ -86,8 +99,16 @@ confs["sequential-global"] = confs["sequential-incremental"].model_copy(update={
 # An unordered photo set (check-real's Temple ring): every pair matched, no video to fill
 # gaps from, GLOMAP's global mapper (on Temple 16/16 at 1.85 mm where the incremental one
 # gave 2.8 mm, 3.3 mm with guided matching; docs/results-003.md).
+# Sharp photos, not noisy video: detected as COLMAP does (no smoothing or contrast), as
+# the Temple figures were measured.
 confs["exhaustive-photos"] = confs["sequential-incremental"].model_copy(
-    update={"pairing": "exhaustive", "fill_rounds": 0, "mapper": "global"}
+    update={
+        "pairing": "exhaustive",
+        "fill_rounds": 0,
+        "mapper": "global",
+        "denoise_sigma_px": 0.0,
+        "contrast_clip": 0.0,
+    }
 )
 # check-real runs a method's SfM step with the photo preset of its video preset
 PHOTO_PRESETS = {
@@ -105,6 +126,7 @@ def _extract(conf: Conf, db: Path, images: Path, camera: pycolmap.Camera, names:
     extraction.num_threads = held_to(conf.threads)
     extraction.sift.max_num_features = conf.max_features
     extraction.sift.first_octave = conf.first_octave
+    extraction.sift.peak_threshold = conf.peak_threshold
     pycolmap.extract_features(
         db,
         images,
@@ -170,6 +192,29 @@ def gaps(all_names: list[str], model_of: dict[str, int], margin: int = 1) -> lis
     return out
 
 
+def detection_image(image: np.ndarray, sigma_px: float, clip: float) -> np.ndarray:
+    """A frame prepared for feature detection: Gaussian-smoothed (σ px; 0: not) and given
+    local contrast by CLAHE on its lightness (clip limit; 0: not)."""
+    import cv2
+
+    out = np.ascontiguousarray(image[..., :3])
+    if sigma_px > 0:
+        out = cv2.GaussianBlur(out, (0, 0), sigma_px)
+    if clip > 0:
+        lab = cv2.cvtColor(out, cv2.COLOR_RGB2LAB)
+        lab[..., 0] = cv2.createCLAHE(clipLimit=clip, tileGridSize=(8, 8)).apply(lab[..., 0])
+        out = cv2.cvtColor(lab, cv2.COLOR_LAB2RGB)
+    return out
+
+
+def prepare_detection(conf: Conf, images: Path, detect: Path, names: list[str]) -> None:
+    """detection_image of each named frame (every frame when none are named) in `detect`."""
+    detect.mkdir(exist_ok=True)
+    for name in names or frame_names(images):
+        image = read_png(images / name)
+        write_png(detect / name, detection_image(image, conf.denoise_sigma_px, conf.contrast_clip))
+
+
 def fill_gaps(video: Path, images: Path, ranges: list[tuple[int, int]], limit: int) -> list[str]:
     """Write every video frame inside the ranges that is not there yet; their names."""
     wanted = {k for lo, hi in ranges for k in range(lo, hi + 1)}
@@ -208,7 +253,8 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     new_names: list[str] = []
     for round_ in range(conf.fill_rounds + 1):
         with timed(timings, "extract", add=True):
-            _extract(conf, db, images, camera, new_names)
+            prepare_detection(conf, images, work / "detect", new_names)
+            _extract(conf, db, work / "detect", camera, new_names)
         with timed(timings, "match", add=True):
             _match(conf, db)
         models_dir = work / f"models-{round_}"
