@@ -62,8 +62,11 @@ def surface_from_points(points: np.ndarray, normals: np.ndarray, conf: Conf):
 
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     pcd.normals = o3d.utility.Vector3dVector(normals)
+    # One thread: PoissonRecon's threaded splatting crashes now and then (a segfault in
+    # 1 of 15 `tiny` runs here; isl-org/Open3D#6828), and one thread also makes the
+    # surface the same from run to run.
     mesh, density = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
-        pcd, depth=conf.depth, linear_fit=True
+        pcd, depth=conf.depth, linear_fit=True, n_threads=1
     )
     density = np.asarray(density)
     mesh.remove_vertices_by_mask(density < np.quantile(density, conf.density_quantile))

@@ -216,8 +216,12 @@ def test_a_run_and_its_outputs_as_files_get_the_same_scores(tiny_run, tmp_path):
         assert set(theirs) == expected
         for name in expected - {n for n in expected if n.startswith("geometry.")}:
             # The TUM text rounds positions and quaternions to 1e-9, which moves values near
-            # zero (a scale error of 1e-3) by a few 1e-9 absolute.
+            # zero (a scale error of 1e-3) by a few 1e-9 absolute, and can carry a sample
+            # that lay within 1e-9 of τ across it: a share of ~10⁶ samples moves by 1e-6
+            # (CI, 2026-12-18: geometry_unrefined.fscore 0.1927319 for 0.1927305).
             tolerance = {"rel": 0} if exact else {"rel": 1e-6, "abs": 1e-7}
+            if not exact and name.startswith("geometry_unrefined."):
+                tolerance = {"rel": 1e-4}
             assert theirs[name] == pytest.approx(own[name], **tolerance), name
         # Open3D's multi-threaded ICP is not bitwise repeatable, and on a near-cylinder the
         # turn about the axis is hardly observed: from the TUM-rounded start it ended where
