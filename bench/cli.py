@@ -107,6 +107,15 @@ def render(
     ] = None,
     spp: Annotated[int | None, typer.Option(help="Samples per pixel.")] = None,
     seed: Annotated[int | None, typer.Option(help="Seed of every random choice.")] = None,
+    set_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set",
+            help="Change one field of the scene: FIELD.PATH=VALUE (VALUE as JSON, else "
+            'text), e.g. --set wall.richness=0.2 --set "probe.motion.offset=2 mm"; '
+            "repeatable.",
+        ),
+    ] = None,
     depth: Annotated[bool, typer.Option(help="Also write per-frame truth depth.")] = False,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing dataset.")] = False,
     variant: Annotated[
@@ -119,7 +128,7 @@ def render(
     try:
         from sim.budget import check_budget
         from sim.render import check_output, render_dataset
-        from sim.spec import load_spec_source
+        from sim.spec import load_spec_source, parse_spec_changes
 
         spec, source = load_spec_source(
             scene,
@@ -128,6 +137,7 @@ def render(
             spp=spp,
             seed=seed,
             depth=depth or None,
+            changes=parse_spec_changes(set_ or []),
         )
         check_output(out, overwrite)
         check_budget(spec)  # before the progress bar: a refusal is one line

@@ -418,6 +418,14 @@ class History:
             raise HistoryError(f"{self.path}: no sweep with id {sweep_id}")
         return dict(row)
 
+    def sweep_matrix(self, sweep_id: int) -> dict[str, Any]:
+        """The matrix a sweep was started with (decoded)."""
+        with self._read() as conn:
+            row = conn.execute("SELECT matrix FROM sweeps WHERE id = ?", (sweep_id,)).fetchone()
+        if row is None:
+            raise HistoryError(f"{self.path}: no sweep with id {sweep_id}")
+        return _loads(row["matrix"])
+
     def jobs(self, sweep_id: int) -> list[dict]:
         """The sweep's jobs in recording order, JSON columns decoded."""
         rows = self.conn.execute("SELECT * FROM jobs WHERE sweep_id = ? ORDER BY id", (sweep_id,))

@@ -146,11 +146,14 @@ def build_report(
         jobs = sorted(hist.jobs(sweep_id), key=_job_order)
         metrics = hist.metrics(sweep_id)
         trend_rows = {name: _trend_rows(hist, name) for name in names}
+        matrix = hist.sweep_matrix(sweep_id)
     img_dir = out_dir / "img"
     img_dir.mkdir(parents=True, exist_ok=True)
     figures = _figures(jobs, history_path, out_dir, img_dir)
     trends = [trend(name, rows) for name, rows in trend_rows.items()]
-    page = render_page(info, history_path, jobs, metrics, trends, figures)
+    page = render_page(
+        info, history_path, jobs, metrics, trends, figures, difficulties(matrix, jobs, metrics)
+    )
     index = out_dir / "index.html"
     write_text(index, page)
     log.info("report of sweep %r (%d jobs) written to %s", info.name, len(jobs), index)
@@ -283,11 +286,17 @@ def _svg_id(name: str) -> str:
 
 
 def trend_figure(
-    name: str, unit: str, sweeps: Sequence[str], series: Mapping[str, Sequence[Point]]
+    name: str,
+    unit: str,
+    sweeps: Sequence[str],
+    series: Mapping[str, Sequence[Point]],
+    marks: Mapping[str, float] | None = None,
 ) -> Figure:
     """The matplotlib figure of one trend: a line with a marker per point for each series,
-    sweeps along x, the display unit up y, the legend right of the axes. Series k has the
-    gid `<id>-s<k>`, its legend text `<id>-l<k>`, where <id> is the plot's id."""
+    sweeps (or a factor's levels) along x, the display unit up y, the legend right of the
+    axes. Series k has the gid `<id>-s<k>`, its legend text `<id>-l<k>`, where <id> is the
+    plot's id. `marks`: series label → x of a dashed vertical line in its colour (where it
+    breaks)."""
     prefix = _svg_id(name)
     fig = Figure(figsize=(5.2, max(2.8, 0.9 + 0.19 * len(series))))
     ax = fig.add_subplot()
@@ -309,6 +318,8 @@ def trend_figure(
             gid=f"{prefix}-s{k}",
         )
         lines.append(line)
+        if marks and label in marks:
+            ax.axvline(marks[label], color=f"C{k % 10}", linestyle="--", linewidth=1)
     step = -(-len(sweeps) // MAX_SWEEP_TICKS)
     ticks = list(range(0, len(sweeps), step))
     ax.set_xticks(ticks, [_short(sweeps[x], SWEEP_CHARS) for x in ticks], rotation=30, ha="right")
@@ -324,12 +335,16 @@ def trend_figure(
 
 
 def trend_svg(
-    name: str, unit: str, sweeps: Sequence[str], series: Mapping[str, Sequence[Point]]
+    name: str,
+    unit: str,
+    sweeps: Sequence[str],
+    series: Mapping[str, Sequence[Point]],
+    marks: Mapping[str, float] | None = None,
 ) -> str:
     """One trend as an inline SVG element: matplotlib's drawing with a <title> per point
     (its tooltip), per shortened legend entry and for the plot."""
     with matplotlib.rc_context({**PLOT_RC, "svg.hashsalt": name}):
-        fig = trend_figure(name, unit, sweeps, series)
+        fig = trend_figure(name, unit, sweeps, series, marks)
         buffer = io.StringIO()
         fig.savefig(buffer, format="svg", bbox_inches="tight", metadata={"Date": None})
     root = ET.fromstring(buffer.getvalue())
@@ -388,6 +403,105 @@ def trend(name: str, rows: Iterable[Mapping]) -> Trend:
     )
     # Markup: the SVG's text was escaped where it was written (matplotlib, ElementTree).
     return Trend(name, info.meaning, caption, Markup(trend_svg(name, unit, sweeps, series)))
+
+
+# --------------------------------------------------------------------------- difficulty
+
+# A difficulty sweep (a matrix with `factors`, bench/robustness.toml): what is drawn against
+# each factor's levels, and where a method is said to break.
+DIFFICULTY_METRICS = (
+    "trajectory.registered_fraction",
+    "trajectory.ate_rmse_sim3",
+    "surface.panorama_coverage",
+)
+BREAKING_REGISTERED = 0.9  # registered fraction (median over seeds) below this: broken
+
+
+class Difficulty(NamedTuple):
+    """One factor of a difficulty sweep as the page shows it."""
+
+    field: str
+    caption: str
+    plots: list[Trend]
+
+
+def factor_level(scene: str) -> tuple[str, str, str] | None:
+    """(base scene, field, level) of a difficulty job's scene label (`tiny@wall.richness=0.6`,
+    bench.sweep.Job.label), or None for a plain scene."""
+    base, at, change = scene.rpartition("@")
+    field, eq, level = change.partition("=")
+    return (base, field, level) if at and eq and base and field else None
+
+
+def difficulty_series(
+    jobs: Sequence[Mapping],
+    values: Mapping[str, Mapping[str, float | None]],
+    field: str,
+    levels: Sequence[str],
+    name: str,
+) -> dict[str, list[Point]]:
+    """{"scene / method": [Point at each level's index]}: metric `name` (display unit) at
+    each level of `field`, the median over seeds. A failed job's missing registered
+    fraction counts as 0: a run that registered nothing broke."""
+    unit = catalogue.info(name).unit
+    found: dict[str, dict[int, list[float]]] = {}
+    for job in jobs:
+        parsed = factor_level(job["scene"])
+        if parsed is None or parsed[1] != field or parsed[2] not in levels:
+            continue
+        value = values.get(job["key"], {}).get(name)
+        if value is None and name == "trajectory.registered_fraction":
+            value = 0.0
+        if value is None or not np.isfinite(value):
+            continue
+        label = f"{parsed[0]} / {job['method']}"
+        found.setdefault(label, {}).setdefault(levels.index(parsed[2]), []).append(value)
+    series = {}
+    for label in sorted(found):
+        points = []
+        for x, vs in sorted(found[label].items()):
+            text, shown = catalogue.display(statistics.median(vs), unit)
+            tip = f"{field} = {levels[x]}: {label} = {text} {shown}".rstrip()
+            points.append(Point(x, float(text), f"{tip}, median of {len(vs)} seed(s)"))
+        series[label] = points
+    return series
+
+
+def breaking_points(registered: Mapping[str, Sequence[Point]]) -> dict[str, float]:
+    """Series label → the first level index where registration falls below
+    BREAKING_REGISTERED (display unit: a fraction), for the series that break."""
+    out = {}
+    for label, points in registered.items():
+        broken = [p.x for p in points if p.y < BREAKING_REGISTERED]
+        if broken:
+            out[label] = float(min(broken))
+    return out
+
+
+def difficulties(
+    matrix: Mapping[str, Any], jobs: Sequence[Mapping], metrics: Iterable[Mapping]
+) -> list[Difficulty]:
+    """The difficulty plots of a sweep whose matrix has factors (none otherwise)."""
+    values = metric_values(metrics)
+    out = []
+    for factor in matrix.get("factors") or []:
+        field, levels = factor["field"], [str(level) for level in factor["levels"]]
+        series = {n: difficulty_series(jobs, values, field, levels, n) for n in DIFFICULTY_METRICS}
+        marks = breaking_points(series["trajectory.registered_fraction"])
+        plots = []
+        for name, lines in series.items():
+            info = catalogue.info(name)
+            unit = _unit_text(info.display_unit)
+            svg = trend_svg(f"{name} vs {field}", unit, levels, lines, marks)
+            plots.append(Trend(name, info.meaning, info.label or name, Markup(svg)))
+        broken = ", ".join(f"{label} at {levels[int(x)]}" for label, x in marks.items())
+        caption = f"{field}: levels {', '.join(levels)}; " + (
+            f"breaks (registered < {BREAKING_REGISTERED:.0%}): {broken}"
+            if marks
+            else f"no method falls below {BREAKING_REGISTERED:.0%} registered"
+        )
+        out.append(Difficulty(field, caption, plots))
+    return out
 
 
 # --------------------------------------------------------------------------- thumbnails
@@ -583,6 +697,7 @@ def render_page(
     metrics: Sequence[Mapping],
     trends: Sequence[Trend],
     figures: Sequence[JobImages],
+    difficulty: Sequence[Difficulty] = (),
 ) -> str:
     """The whole page as one string."""
     failed = [job for job in jobs if job["status"] == "failed"]
@@ -599,5 +714,6 @@ def render_page(
             rows=table_rows(jobs, metrics),
             trends=trends,
             figures=figures,
+            difficulty=difficulty,
         )
     )

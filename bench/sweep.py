@@ -55,8 +55,18 @@ class RenderOverrides(BaseModel):
     spp: int | None = Field(None, gt=0)
 
 
+class Factor(BaseModel):
+    """One factor of a difficulty sweep: a scene field and the levels it takes, one at a
+    time, the rest of the scene as it is (`borebench render --set FIELD=LEVEL`)."""
+
+    model_config = ConfigDict(extra="forbid")
+    field: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_]+(\.[A-Za-z0-9_]+)*$")
+    levels: list[float | int | str] = Field(min_length=1)
+
+
 class Matrix(BaseModel):
-    """A sweep: every scene × method × seed, with render overrides for all of them."""
+    """A sweep: every scene × method × seed, with render overrides for all of them; with
+    `factors`, every scene at every level of each factor instead (a difficulty sweep)."""
 
     model_config = ConfigDict(extra="forbid")
     name: str = Field(min_length=1)
@@ -72,6 +82,7 @@ class Matrix(BaseModel):
     # Threads each job's steps may use (formats.threads), e.g. 1 with as many workers as
     # cores; default: every core.
     job_threads: int | None = Field(None, ge=1)
+    factors: list[Factor] = Field(default_factory=list)
 
 
 def load_matrix(path: Path) -> Matrix:
@@ -105,7 +116,24 @@ def load_matrix(path: Path) -> Matrix:
         if scene not in matrix.scenes:
             raise SweepError(f"{path}: set.{scene}: not one of the matrix's scenes")
         check_changes(path, scene, items, matrix.methods)
+    check_factors(path, matrix)
     return matrix
+
+
+def check_factors(path: Path, matrix: Matrix) -> None:
+    """Every level of every factor makes a valid scene of every scene, checked now rather
+    than after the renders before it."""
+    from sim.spec import SpecError, load_spec
+
+    for i, factor in enumerate(matrix.factors):
+        for level in factor.levels:
+            for scene in matrix.scenes:
+                try:
+                    load_spec(scene, changes={factor.field: level})
+                except SpecError as exc:
+                    raise SweepError(
+                        f"{path}: factors[{i}] ({factor.field} = {level!r}) on {scene}: {exc}"
+                    ) from None
 
 
 def check_changes(path: Path, scene: str, items: list[str], methods: list[str]) -> None:
@@ -131,14 +159,23 @@ class Job:
     timeout_s: float = 3600.0
     set: tuple[str, ...] = ()
     threads: int | None = None
+    changes: tuple[tuple[str, float | int | str], ...] = ()  # scene fields: a factor's level
+
+    @property
+    def label(self) -> str:
+        """The scene as rendered: its name, and the factor level where there is one
+        (`tiny@wall.richness=0.2`; the history's scene column)."""
+        levels = ",".join(f"{path}={level}" for path, level in self.changes)
+        return f"{self.scene}@{levels}" if levels else self.scene
 
     @property
     def key(self) -> str:
-        return f"{self.scene}/{self.method}/seed{self.seed}"
+        return f"{self.label}/{self.method}/seed{self.seed}"
 
 
 def expand(matrix: Matrix) -> list[Job]:
     render = matrix.render.model_dump(exclude_none=True)
+    levels = [((f.field, level),) for f in matrix.factors for level in f.levels] or [()]
     return [
         Job(
             scene,
@@ -148,8 +185,10 @@ def expand(matrix: Matrix) -> list[Job]:
             matrix.timeout_s,
             tuple(matrix.set.get(scene, [])),
             matrix.job_threads,
+            changes,
         )
         for scene in matrix.scenes
+        for changes in levels
         for method in matrix.methods
         for seed in matrix.seeds
     ]
@@ -230,6 +269,7 @@ def dataset_dir(cache: Path, job: Job) -> tuple[Path, str, str]:
         frames=job.render.get("frames"),
         spp=job.render.get("spp"),
         resolution=tuple(int(v) for v in res.split("x")) if res else None,
+        changes=dict(job.changes),
     )
     digest = spec.spec_hash()
     name = folder_name(spec.name)  # a scene's name is free text, never a path
@@ -241,6 +281,8 @@ def _render_args(job: Job, out: Path) -> list[str]:
     for key in ("frames", "spp", "resolution"):
         if key in job.render:
             args += [f"--{key}", str(job.render[key])]
+    for path, level in job.changes:
+        args += ["--set", f"{path}={json.dumps(level)}"]
     return args
 
 
@@ -262,7 +304,7 @@ def run_job(job: Job, sweep_dir: str) -> dict[str, Any]:
     log_file = run / "job.log"
     record: dict[str, Any] = {
         "key": job.key,
-        "scene": job.scene,
+        "scene": job.label,
         "method": job.method,
         "seed": job.seed,
         "spec_hash": digest,
@@ -379,7 +421,7 @@ def _failed_record(job: Job, reason: str) -> dict[str, Any]:
     return {
         "job": {
             "key": job.key,
-            "scene": job.scene,
+            "scene": job.label,
             "method": job.method,
             "seed": job.seed,
             "status": "failed",

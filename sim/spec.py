@@ -842,11 +842,16 @@ def apply_overrides(
     spp: int | None = None,
     seed: int | None = None,
     depth: bool | None = None,
+    changes: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Command-line overrides on a spec dict (before validation); returns the dict.
 
-    A new resolution keeps the lens: explicit COLMAP params are scaled with the image.
+    `changes`: dotted field → value (`parse_spec_changes`), set before the others, and
+    validated with the whole spec (an unknown field is an error naming its path). A new
+    resolution keeps the lens: explicit COLMAP params are scaled with the image.
     """
+    for dotted, value in (changes or {}).items():
+        set_dotted(data, dotted, value)
     if frames is not None:
         set_dotted(data, "render.frames", frames)
     if spp is not None:
@@ -868,8 +873,34 @@ def apply_overrides(
 
 
 def set_dotted(data: dict[str, Any], dotted: str, value: Any) -> None:
-    node = data
+    """Set a field by its dotted path; a number picks an entry of an array of tables
+    (`motion.shake.0.translation`)."""
+    node: Any = data
     *parents, leaf = dotted.split(".")
-    for key in parents:
-        node = node.setdefault(key, {})
-    node[leaf] = value
+    for key in [*parents, leaf]:
+        if isinstance(node, list) and not (key.isdigit() and int(key) < len(node)):
+            raise SpecError(f"{dotted}: {key!r} is not an entry of the {len(node)} there")
+        if not isinstance(node, dict | list):
+            raise SpecError(f"{dotted}: a value stands before {key!r}, not a table of fields")
+        if key == leaf:
+            break
+        node = node[int(key)] if isinstance(node, list) else node.setdefault(key, {})
+    if isinstance(node, list):
+        node[int(leaf)] = value
+    else:
+        node[leaf] = value
+
+
+def parse_spec_changes(items: list[str]) -> dict[str, Any]:
+    """`--set FIELD.PATH=VALUE` items of a scene (VALUE as JSON, else text: "2 mm" stays a
+    quantity) as apply_overrides' changes."""
+    out: dict[str, Any] = {}
+    for item in items:
+        dotted, eq, text = item.partition("=")
+        if not (eq and dotted) or any(not part for part in dotted.split(".")):
+            raise SpecError(f"--set {item!r}: expected FIELD.PATH=VALUE, e.g. wall.richness=0.2")
+        try:
+            out[dotted] = json.loads(text)
+        except json.JSONDecodeError:
+            out[dotted] = text
+    return out

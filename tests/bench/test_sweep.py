@@ -30,6 +30,21 @@ def write(path, text):
             'name = "m"\nscenes = ["tiny"]\nmethods = ["panoramic"]\n[set]\ncopper-15mm = []\n',
             "set.copper-15mm: not one of the matrix's scenes",
         ),
+        (
+            'name = "m"\nscenes = ["tiny"]\nmethods = ["videoscope-unwrap"]\n'
+            '[[factors]]\nfield = "wall.richnes"\nlevels = [0.5]\n',
+            "factors[0] (wall.richnes = 0.5) on tiny: ",
+        ),
+        (
+            'name = "m"\nscenes = ["tiny"]\nmethods = ["videoscope-unwrap"]\n'
+            '[[factors]]\nfield = "wall.richness"\nlevels = [0.5, 3]\n',
+            "factors[0] (wall.richness = 3) on tiny: ",
+        ),
+        (
+            'name = "m"\nscenes = ["tiny"]\nmethods = ["videoscope-unwrap"]\n'
+            '[[factors]]\nfield = "wall/richness"\nlevels = [0.5]\n',
+            "factors[0].field: String should match pattern",
+        ),
     ],
 )
 def test_bad_matrix_is_one_line_naming_file_and_field(tmp_path, body, message):
@@ -38,6 +53,29 @@ def test_bad_matrix_is_one_line_naming_file_and_field(tmp_path, body, message):
         load_matrix(path)
     assert str(err.value).startswith(str(path)) and message in str(err.value)
     assert "\n" not in str(err.value)
+
+
+def test_factors_expand_to_every_level_of_each_with_the_rest_of_the_scene_as_it_is(tmp_path):
+    from bench.sweep import _render_args, dataset_dir
+
+    path = write(
+        tmp_path / "m.toml",
+        'name = "m"\nscenes = ["tiny"]\nmethods = ["videoscope-unwrap"]\nseeds = [1, 2]\n'
+        '[[factors]]\nfield = "wall.richness"\nlevels = [1.0, 0.2]\n'
+        '[[factors]]\nfield = "motion.offset"\nlevels = ["3 mm"]\n',
+    )
+    jobs = expand(load_matrix(path))
+    assert len(jobs) == 6 and len({j.key for j in jobs}) == 6
+    assert {j.label for j in jobs} == {
+        "tiny@wall.richness=1.0",
+        "tiny@wall.richness=0.2",
+        "tiny@motion.offset=3 mm",
+    }
+    offset = next(j for j in jobs if j.changes == (("motion.offset", "3 mm"),))
+    assert _render_args(offset, Path("d"))[-2:] == ["--set", 'motion.offset="3 mm"']
+    # Each level is its own dataset (its own spec hash), under the scene's own name.
+    folders = {dataset_dir(tmp_path, j)[0] for j in jobs}
+    assert len(folders) == 6 and all(f.name.startswith("tiny-") for f in folders)
 
 
 def test_matrix_expands_to_every_scene_method_and_seed(tmp_path):
@@ -51,7 +89,7 @@ def test_matrix_expands_to_every_scene_method_and_seed(tmp_path):
     assert all(j.render == {"spp": 2} for j in jobs)
 
 
-@pytest.mark.parametrize("name", ["quick", "nightly", "nightly-360", "nightly-laser"])
+@pytest.mark.parametrize("name", ["quick", "nightly", "nightly-360", "nightly-laser", "robustness"])
 def test_shipped_matrices_load(name):
     import bench
 

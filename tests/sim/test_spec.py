@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 
@@ -129,3 +130,40 @@ def test_reference_page_documents_every_field():
         assert f"## {model.__name__}" in page
         for name in model.model_fields:
             assert f"| `{name}` |" in page
+
+
+def test_set_changes_any_field_by_its_path_and_validates_it():
+    from sim.spec import parse_spec_changes
+
+    changes = parse_spec_changes(
+        ["wall.richness=0.2", "motion.offset=3 mm", "motion.shake.0.translation=0.4 mm"]
+    )
+    assert changes == {
+        "wall.richness": 0.2,
+        "motion.offset": "3 mm",
+        "motion.shake.0.translation": "0.4 mm",
+    }
+    spec = load_spec("tiny", changes=changes)
+    assert spec.wall.richness_value() == pytest.approx(0.2)
+    assert spec.motion.offset == pytest.approx(0.003)
+    assert spec.motion.shake[0].translation == pytest.approx(0.0004)
+    assert spec.spec_hash() != load_spec("tiny").spec_hash()
+
+
+@pytest.mark.parametrize(
+    ("item", "message"),
+    [
+        ("wall.richnes=0.2", "wall.richnes: unknown key"),
+        ("wall.richness=3", "wall.richness: Input should be"),
+        ("wall.richness.x=1", "a value stands before 'x'"),
+        ("motion.shake.5.translation=1 mm", "'5' is not an entry of the 1 there"),
+        ("=1", "expected FIELD.PATH=VALUE"),
+        ("wall..richness=1", "expected FIELD.PATH=VALUE"),
+    ],
+)
+def test_a_bad_set_is_one_line_naming_the_field(item, message):
+    from sim.spec import parse_spec_changes
+
+    with pytest.raises(SpecError, match=re.escape(message)) as err:
+        load_spec("tiny", changes=parse_spec_changes([item]))
+    assert "\n" not in str(err.value)
