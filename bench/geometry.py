@@ -16,9 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from formats.threads import held_to
+from sim.motion import so3_exp
 
 from .catalogue import Metric
 from .metrics.surface import (
+    closest_points,
     distance_stats,
     fscore,
     point_to_mesh,
@@ -98,31 +100,81 @@ def icp_refine(
     # One seeded order: each round moves the first of it (the coarse rounds' draw nested
     # in the last's).
     src = src[np.random.default_rng(seed).permutation(len(src))[: max(r[4] for r in ICP_ROUNDS)]]
-    fine = o3d.geometry.PointCloud(vectors(target))
-    fine.normals = vectors(normals)
-    move = np.eye(4)
+    move, rmse = np.eye(4), 0.0
     for voxel, distance, iterations, kind, n in ICP_ROUNDS:
         if kind == "plane":
-            dst, estimation = fine, reg.TransformationEstimationPointToPlane()
-        else:
-            dst = o3d.geometry.PointCloud(fine.points).voxel_down_sample(voxel * tau)
-            estimation = reg.TransformationEstimationPointToPoint()
+            move, rmse = plane_icp(src[:n], target, normals, distance * tau, iterations, move)
+            continue
+        dst = o3d.geometry.PointCloud(vectors(target)).voxel_down_sample(voxel * tau)
         result = reg.registration_icp(
             o3d.geometry.PointCloud(vectors(src[:n])),
             dst,
             distance * tau,
             move,
-            estimation,
+            reg.TransformationEstimationPointToPoint(),
             reg.ICPConvergenceCriteria(ICP_RELATIVE_CHANGE, ICP_RELATIVE_CHANGE, iterations),
         )
-        move = np.asarray(result.transformation)
+        move, rmse = np.asarray(result.transformation), float(result.inlier_rmse)
     return move, {
-        "icp_rmse_m": float(result.inlier_rmse),  # the last round's correspondences
+        "icp_rmse_m": rmse,  # the last round's correspondences
         # voxel, distance (τ), iterations, kind, reconstruction points
         "icp_rounds": [list(r) for r in ICP_ROUNDS],
-        "icp_points": [min(n, len(src)), len(fine.points)],
+        "icp_points": [min(n, len(src)), len(target)],
         "icp_seed": seed,
     }
+
+
+# The last round's solve leaves out the directions the residuals hardly observe — below
+# this share of the best-observed one, rotations scaled by the cloud's radius — as
+# degeneracy-aware ICP does (Zhang, Kaess and Singh 2016): on a straight pipe, the slide
+# along the axis and the roll about it. Open3D's point-to-plane solve has no such guard
+# and once moved a laser run 2.6·10⁸ m along the axis of a smooth stainless pipe.
+DEGENERATE_SHARE = 1e-3
+
+
+def plane_icp(
+    points: np.ndarray,
+    target: np.ndarray,
+    normals: np.ndarray,
+    distance: float,
+    iterations: int,
+    move: np.ndarray,
+) -> tuple[np.ndarray, float]:
+    """Point-to-plane ICP of points onto target (with its normals) from `move`, pairing
+    each point with its nearest target within `distance`: the 4×4 transform and the
+    pairs' RMS distance."""
+    from scipy.spatial import cKDTree
+
+    tree, rmse = cKDTree(target), 0.0
+    for _ in range(iterations):
+        p = points @ move[:3, :3].T + move[:3, 3]
+        d, idx = tree.query(p, distance_upper_bound=distance, workers=held_to(-1))
+        paired = np.isfinite(d)
+        if paired.sum() < 6:
+            break
+        rmse = float(np.sqrt(np.mean(d[paired] ** 2)))
+        move = plane_step(p[paired], target[idx[paired]], normals[idx[paired]]) @ move
+    return move, rmse
+
+
+def plane_step(p: np.ndarray, q: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """One linearised point-to-plane step (points p onto planes through q with normals
+    n) as a 4×4 transform, rotating about the points' centroid, with no motion along
+    directions whose information is below DEGENERATE_SHARE of the largest."""
+    centre = p.mean(axis=0)
+    arm = p - centre
+    radius = max(float(np.sqrt(np.mean(np.sum(arm**2, axis=1)))), 1e-12)
+    jac = np.hstack([np.cross(arm / radius, n), n])  # d residual / (rotation·radius, shift)
+    residual = np.einsum("ij,ij->i", n, p - q)
+    info, basis = np.linalg.eigh(jac.T @ jac)
+    kept = info > DEGENERATE_SHARE * info.max()
+    grad = basis[:, kept].T @ (jac.T @ residual)
+    x = -basis[:, kept] @ (grad / info[kept])
+    rotation = so3_exp(x[:3] / radius)
+    step = np.eye(4)
+    step[:3, :3] = rotation
+    step[:3, 3] = centre - rotation @ centre + x[3:]
+    return step
 
 
 def keep_if_closer(move: np.ndarray, info: dict, before, after, tau: float) -> bool:
@@ -152,14 +204,9 @@ def keep_if_closer(move: np.ndarray, info: dict, before, after, tau: float) -> b
 
 def signed_deviation(points: np.ndarray, truth: Truth) -> np.ndarray:
     """Distance to the truth surface, signed + outside the wall, − inside it."""
-    import open3d as o3d
-
-    scene = raycasting_scene(*truth.surface())
-    closest = scene.compute_closest_points(o3d.core.Tensor(np.asarray(points, np.float32)))
-    near = closest["points"].numpy().astype(np.float64)
+    near, distance = closest_points(points, *truth.surface())
     outward = near - truth.nearest_centreline_points(near)
-    sign = np.sign(np.einsum("ij,ij->i", points - near, outward))
-    return sign * np.linalg.norm(points - near, axis=1)
+    return np.sign(np.einsum("ij,ij->i", points - near, outward)) * distance
 
 
 def truth_normals(truth: Truth, points: np.ndarray) -> np.ndarray:

@@ -27,13 +27,34 @@ def raycasting_scene(vertices: np.ndarray, triangles: np.ndarray):
     return scene
 
 
-def point_to_mesh(points: np.ndarray, vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """Unsigned distance of each point to a triangle mesh."""
+# Points this many bounding-box diagonals or more from a mesh are measured to its box:
+# Open3D's closest-point search visits nearly every triangle for such points (150 µs a
+# point 1 km from a 0.6 m pipe against 1.5 µs near it; a run ICP had thrown 2.6·10⁸ m
+# away took hours), and the box's distance is within a tenth of the mesh's there.
+FAR_DIAGONALS = 10
+
+
+def closest_points(
+    points: np.ndarray, vertices: np.ndarray, triangles: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The closest point of a triangle mesh to each point, and the distance to it (for
+    points FAR_DIAGONALS box diagonals away, the closest point of its bounding box)."""
     import open3d as o3d
 
-    query = o3d.core.Tensor(np.asarray(points, np.float32))
-    scene = raycasting_scene(vertices, triangles)
-    return scene.compute_distance(query).numpy().astype(np.float64)
+    points = np.asarray(points, np.float64)
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    closest = np.clip(points, lo, hi)
+    far = np.linalg.norm(points - closest, axis=1) >= FAR_DIAGONALS * np.linalg.norm(hi - lo)
+    if (~far).any():
+        query = o3d.core.Tensor(np.asarray(points[~far], np.float32))
+        hits = raycasting_scene(vertices, triangles).compute_closest_points(query)
+        closest[~far] = hits["points"].numpy()
+    return closest, np.linalg.norm(points - closest, axis=1)
+
+
+def point_to_mesh(points: np.ndarray, vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Unsigned distance of each point to a triangle mesh."""
+    return closest_points(points, vertices, triangles)[1]
 
 
 MAX_SAMPLES = 5_000_000  # points on one mesh; more is asked only of a whole long pipe

@@ -169,3 +169,64 @@ def test_keep_if_closer_refuses_a_transform_that_moves_points_off_the_wall():
     info = {}
     assert not keep_if_closer(move, info, np.array([1.0, 1.0]), np.array([0.0, 1.0]), 0.5)
     assert info["icp_translation_m"] == pytest.approx(0.001) and info["icp_fitness"] == 0.5
+
+
+def cylinder_points(n: int, radius: float, length: float, seed: int = 0):
+    """Points on a smooth cylinder about z and their outward normals."""
+    rng = np.random.default_rng(seed)
+    theta, z = rng.uniform(0, 2 * math.pi, n), rng.uniform(0, length, n)
+    normals = np.stack([np.cos(theta), np.sin(theta), np.zeros(n)], axis=1)
+    return normals * radius + np.outer(z, [0, 0, 1]), normals
+
+
+def test_the_plane_step_does_not_slide_or_roll_a_smooth_cylinder():
+    from bench.geometry import plane_step
+
+    target, normals = cylinder_points(5000, 0.04, 0.6)
+    # The same wall 0.1 mm off to one side: only the sideways shift is observable; the
+    # slide along z and the roll about it are not, and must not be invented.
+    noise = np.random.default_rng(1).normal(0, 1e-9, target.shape)
+    step = plane_step(target + [1e-4, 0, 0] + noise, target, normals)
+    assert step[0, 3] == pytest.approx(-1e-4, rel=0.01)
+    assert abs(step[2, 3]) < 1e-7 and abs(step[1, 0]) < 1e-6
+    assert np.isfinite(step).all()
+
+
+def test_plane_icp_keeps_a_smooth_cylinder_in_place():
+    from bench.geometry import plane_icp
+
+    target, normals = cylinder_points(20_000, 0.04, 0.6)
+    points, _ = cylinder_points(5000, 0.04, 0.6, seed=3)
+    move, rmse = plane_icp(points + [0, 2e-4, 0], target, normals, 1e-3, 3, np.eye(4))
+    assert move[1, 3] == pytest.approx(-2e-4, rel=0.05)
+    assert abs(move[2, 3]) < 1e-5  # along the axis: unobserved, left alone
+    assert rmse < 1e-3
+
+
+def test_points_far_off_a_mesh_are_measured_to_its_box(setup):
+    from bench.metrics.surface import FAR_DIAGONALS, point_to_mesh
+
+    _, _, _, v, t = setup
+    diagonal = float(np.linalg.norm(v.max(0) - v.min(0)))
+    corner = v.max(0)
+    far = corner + [2 * FAR_DIAGONALS * diagonal, 0, 0]
+    near = v[:3] * 1.0
+    d = point_to_mesh(np.vstack([near, far, far * 1e6]), v, t)
+    assert d[:3] == pytest.approx(0, abs=1e-6)  # vertices lie on the mesh
+    # Within a tenth of the true distance, which is at least the box's.
+    assert 2 * FAR_DIAGONALS * diagonal <= d[3] <= 2 * FAR_DIAGONALS * diagonal + diagonal
+    assert d[4] >= np.linalg.norm(far * 1e6 - corner) - 1e-6 * d[4]
+
+
+def test_icp_does_not_slide_a_reconstruction_along_a_smooth_pipe():
+    from bench.geometry import icp_refine
+
+    target, normals = cylinder_points(100_000, 0.04, 0.6)
+    # A faceted mesh's normals lean along the axis by rounding: nearly, not exactly,
+    # nothing observes the slide (Open3D's point-to-plane solve then moved a laser run
+    # 2.6·10⁸ m).
+    normals[:, 2] = np.random.default_rng(5).normal(0, 1e-7, len(normals))
+    points, _ = cylinder_points(30_000, 0.04, 0.3, seed=4)
+    move, info = icp_refine(points + [0, 0, 0.1], target, normals, tau=8e-4)
+    assert np.isfinite(move).all()
+    assert np.linalg.norm(move[:3, 3]) < 8e-4  # within τ: nothing observed it
