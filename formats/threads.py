@@ -7,12 +7,18 @@ depends on its thread count). Unset: every core."""
 from __future__ import annotations
 
 import os
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ThreadPoolExecutor
+from typing import TypeVar
 
 from .errors import InputError
 
 THREADS_ENV = "BOREBENCH_THREADS"
 # Read by the libraries themselves when they load: OpenMP (Open3D), OpenBLAS, MKL.
 LIBRARY_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+T = TypeVar("T")
+R = TypeVar("R")
 
 
 def thread_budget() -> int | None:
@@ -58,3 +64,19 @@ def hold_libraries(*names: str) -> None:
         import drjit  # a frame is bitwise the same at any thread count
 
         drjit.set_thread_count(budget)
+
+
+def ordered_map(fn: Callable[[T], R], items: Iterable[T], threads: int = -1) -> Iterator[R]:
+    """fn of each item, in order, on a pool of `threads` threads (-1: every core, within
+    the budget), a few items ahead at most. For work that releases the GIL (OpenCV, most
+    of NumPy, image codecs)."""
+    workers = held_to(threads)
+    workers = workers if workers >= 1 else os.cpu_count() or 1
+    with ThreadPoolExecutor(workers) as pool:
+        pending: deque = deque()
+        for item in items:
+            pending.append(pool.submit(fn, item))
+            if len(pending) >= 4 * workers:
+                yield pending.popleft().result()
+        while pending:
+            yield pending.popleft().result()

@@ -54,6 +54,7 @@ from formats.errors import InputError
 from formats.files import read_json_object, write_json
 from formats.layout import DATASET, RUN
 from formats.observed import camera_from_json, write_camera
+from formats.threads import ordered_map
 
 from .stage import Observed, RunFailed, StageConf
 
@@ -319,26 +320,23 @@ def calibrate_fisheye(
     return Calibration(params, rms, per, keep, dropped, terms=terms)
 
 
-def held_out_rms(
+def fold_residuals(
     object_points: np.ndarray,
     views: list[np.ndarray],
     size: tuple[int, int],
     guess: list[float],
     terms: int,
+    fold: int,
     folds: int = 5,
     iterations: int = 100,
-) -> float:
-    """Cross-validated corner RMS (px) of a fisheye fit with `terms` free k's: views
-    dealt round-robin into `folds`, each fold scored by the fit of the others."""
+) -> list[np.ndarray]:
+    """The corner residuals of the views of one fold (views dealt round-robin into
+    `folds`) under the fisheye fit, with `terms` free k's, of the other folds."""
     obj = object_points.reshape(1, -1, 3).astype(np.float64)
-    residuals = []
-    for f in range(folds):
-        held = list(range(f, len(views), folds))
-        train = [views[i] for i in range(len(views)) if i % folds != f]
-        cal = calibrate_fisheye(object_points, train, size, guess, iterations, 3, terms)
-        K, D = fisheye_kd(cal.params)
-        residuals += [fisheye_view_residuals(obj, views[i], K, D) for i in held]
-    return _rms(residuals)[0]
+    train = [views[i] for i in range(len(views)) if i % folds != fold]
+    cal = calibrate_fisheye(object_points, train, size, guess, iterations, 3, terms)
+    K, D = fisheye_kd(cal.params)
+    return [fisheye_view_residuals(obj, views[i], K, D) for i in range(fold, len(views), folds)]
 
 
 def select_fisheye_terms(
@@ -349,16 +347,25 @@ def select_fisheye_terms(
     folds: int = 5,
     iterations: int = 100,
 ) -> tuple[int, dict[int, float]]:
-    """The fewest free k's whose held-out RMS is within SELECT_SLACK of the best, and the
-    held-out RMS (px) of each count tried (0..4)."""
-    scores = {}
-    for terms in range(5):
+    """The fewest free k's whose cross-validated corner RMS (px) is within SELECT_SLACK of
+    the best, and that held-out RMS of each count tried (0..4). The fits of every count
+    and fold are independent and run on every core (cv2 releases the GIL)."""
+    jobs = [(terms, fold) for terms in range(5) for fold in range(folds)]
+
+    def job(key):
         try:
-            scores[terms] = held_out_rms(
-                object_points, views, size, guess, terms, folds, iterations
-            )
+            return fold_residuals(object_points, views, size, guess, *key, folds, iterations)
         except RunFailed as exc:
-            log.info("calibrate: %d distortion terms: %s", terms, exc)
+            return exc
+
+    residuals: dict[int, list] = {}
+    for (terms, _), out in zip(jobs, ordered_map(job, jobs), strict=True):
+        if isinstance(out, RunFailed):
+            log.info("calibrate: %d distortion terms: %s", terms, out)
+            residuals[terms] = None
+        elif residuals.setdefault(terms, []) is not None:
+            residuals[terms] += out
+    scores = {t: _rms(r)[0] for t, r in residuals.items() if r is not None}
     if not scores:
         raise RunFailed("fisheye calibration failed with every count of distortion terms")
     best = min(scores.values())
@@ -408,10 +415,13 @@ def detect_clip(video: Path, board: Board, conf: Conf) -> tuple[list[int], dict[
 
     from formats.video import read_frames
 
+    def detect(frame):
+        index, _, rgb = frame
+        return index, find_corners(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), board, conf.detector)
+
     tried, found = [], {}
-    for index, _, rgb in read_frames(video, stride=conf.stride):
+    for index, corners in ordered_map(detect, read_frames(video, stride=conf.stride)):
         tried.append(index)
-        corners = find_corners(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), board, conf.detector)
         if corners is not None:
             found[index] = corners
     return tried, found

@@ -8,11 +8,11 @@ of NumPy release the GIL), in video order.
 from __future__ import annotations
 
 from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
+from formats.threads import ordered_map
 from formats.video import read_frames
 
 from .laser_geometry import RadialScan, RingConf, extract_ring
@@ -22,12 +22,8 @@ def video_rings(
     video: Path, scan: RadialScan, conf: RingConf, threads: int = 2
 ) -> Iterator[tuple[int, np.ndarray]]:
     """(frame index, stripe radius per scan line (K,), NaN where none) for every frame."""
-    with ThreadPoolExecutor(max(1, threads)) as pool:
-        pending: list = []
-        for index, _, image in read_frames(video):
-            pending.append((index, pool.submit(extract_ring, image, scan, conf)))
-            if len(pending) >= 4 * threads:
-                k, fut = pending.pop(0)
-                yield k, fut.result()
-        for k, fut in pending:
-            yield k, fut.result()
+
+    def ring(frame):
+        return frame[0], extract_ring(frame[2], scan, conf)
+
+    yield from ordered_map(ring, read_frames(video), threads)

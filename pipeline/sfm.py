@@ -24,7 +24,7 @@ from formats.images import read_png, write_png
 from formats.layout import DATASET, RUN
 from formats.names import frame_index, frame_name, frame_names
 from formats.observed import read_camera
-from formats.threads import held_to
+from formats.threads import held_to, ordered_map
 from formats.video import read_frames
 
 from .colmap_model import link_frames
@@ -208,11 +208,18 @@ def detection_image(image: np.ndarray, sigma_px: float, clip: float) -> np.ndarr
 
 
 def prepare_detection(conf: Conf, images: Path, detect: Path, names: list[str]) -> None:
-    """detection_image of each named frame (every frame when none are named) in `detect`."""
+    """detection_image of each named frame (every frame when none are named) in `detect`,
+    grey as SIFT sees it (a third of the PNG to write and for COLMAP to read)."""
+    import cv2
+
     detect.mkdir(exist_ok=True)
-    for name in names or frame_names(images):
-        image = read_png(images / name)
-        write_png(detect / name, detection_image(image, conf.denoise_sigma_px, conf.contrast_clip))
+
+    def prepare(name: str) -> None:
+        image = detection_image(read_png(images / name), conf.denoise_sigma_px, conf.contrast_clip)
+        write_png(detect / name, cv2.cvtColor(image, cv2.COLOR_RGB2GRAY))
+
+    for _ in ordered_map(prepare, names or frame_names(images), conf.threads):
+        pass
 
 
 def fill_gaps(video: Path, images: Path, ranges: list[tuple[int, int]], limit: int) -> list[str]:

@@ -30,6 +30,7 @@ from formats.files import read_json_object, write_json
 from formats.grid import SThetaGrid
 from formats.images import read_png, write_png
 from formats.layout import RUN
+from formats.threads import ordered_map
 
 from .stage import Produced, StageConf
 
@@ -333,7 +334,13 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     # (6.8 GB for the 1.83 m box-oil preset when it held all): gains and matches, then
     # blending with them.
     align = conf.align != "none" and len(strips) > 1
-    lums = ((rec["row0"], luminance(rgba), rgba[..., 3]) for rec in strips for rgba in [read(rec)])
+
+    def read_luminance(rec: dict) -> tuple:
+        rgba = read(rec)
+        return rec["row0"], luminance(rgba), rgba[..., 3]
+
+    # Strips are decoded a few ahead on every core (PNG decoding releases the GIL).
+    lums = ordered_map(read_luminance, strips)
     pair_gains, pairs, rows = scan_strips(lums, info["px_per_m"], conf, align)
     gains = np.ones(len(strips))
     if conf.exposure_compensation and len(strips) > 1:
@@ -341,7 +348,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     offsets, alignment = np.zeros((len(strips), 2)), {}
     if align:
         offsets, alignment = offsets_from_pairs(pairs, rows, info["px_per_m"], conf)
-    loaded = ((rec["row0"], read(rec)) for rec in strips)
+    loaded = zip((rec["row0"] for rec in strips), ordered_map(read, strips), strict=True)
     for (row0, rgba), g, (dr, dc) in zip(loaded, gains, offsets, strict=True):
         row0 = int(round(row0 + dr))
         if row0 < 0 or row0 + len(rgba) > height:

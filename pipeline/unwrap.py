@@ -29,6 +29,7 @@ from pydantic import Field
 from formats.files import read_json_object, write_json
 from formats.images import read_png, write_png
 from formats.layout import RUN
+from formats.threads import ordered_map
 
 from .colmap_model import read_model, registered_images
 from .pipe_model import PipeModel
@@ -159,14 +160,14 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     width_px = int(round(model.perimeter * px))
     shutil.rmtree(strips_dir, ignore_errors=True)
     strips_dir.mkdir(parents=True)
-    records = []
-    for im in registered_images(rec):
-        image = read_png(inputs["images"] / im.name)[..., :3]
+
+    def unwrap_one(im) -> dict | None:
         s_cam = float(model.project(im.projection_center()[None])[0])
         rows = strip_rows(s_cam, conf.near_sizes * size, conf.ahead_sizes * size, px)
         rows = (max(rows[0], 0), min(rows[1], int(model.length * px)))
         if rows[1] <= rows[0]:
-            continue
+            return None
+        image = read_png(inputs["images"] / im.name)[..., :3]
         cfw = im.cam_from_world().matrix()
         mx, my = unwrap_maps(model, camera, cfw, rows, width_px, px, conf.grid_step)
         strip = unwrap_frame(with_weight(image, weight), mx, my)
@@ -176,7 +177,10 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
                 np.uint8
             )
         write_png(strips_dir / im.name, strip)
-        records.append({"name": im.name, "s_camera_m": s_cam, "row0": rows[0]})
+        return {"name": im.name, "s_camera_m": s_cam, "row0": rows[0]}
+
+    # Frames on every core: decoding, remapping and encoding release the GIL.
+    records = [r for r in ordered_map(unwrap_one, registered_images(rec)) if r is not None]
     write_json(
         out_dir / "unwrap.json",
         {

@@ -64,3 +64,39 @@ def test_a_budget_holds_the_libraries_thread_pools():
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["1", "1", "1"]
+
+
+def test_ordered_map_keeps_the_order_and_holds_to_the_budget(monkeypatch):
+    import threading
+    import time
+
+    from formats.threads import ordered_map
+
+    seen = set()
+
+    def slow_square(x):
+        seen.add(threading.get_ident())
+        time.sleep(0.002 * (5 - x % 5))  # later items finish first
+        return x * x
+
+    assert list(ordered_map(slow_square, range(20))) == [x * x for x in range(20)]
+    monkeypatch.setenv(THREADS_ENV, "1")
+    seen.clear()
+    assert list(ordered_map(slow_square, iter(range(7)), threads=-1)) == [x * x for x in range(7)]
+    assert len(seen) == 1
+
+
+def test_ordered_map_reads_its_input_only_a_few_items_ahead(monkeypatch):
+    from formats.threads import ordered_map
+
+    monkeypatch.setenv(THREADS_ENV, "2")
+    drawn = []
+
+    def source():
+        for k in range(100):
+            drawn.append(k)
+            yield k
+
+    out = ordered_map(lambda x: x, source())
+    assert next(out) == 0
+    assert len(drawn) <= 4 * 2 + 1  # not the whole input at once
