@@ -24,9 +24,16 @@ class MinRegistered:
     def __call__(self, out) -> None:
         info = read_json_object(out / RUN.sfm_record, "the SfM stage's sfm.json")
         if info.get("registered_fraction", 0.0) < self.fraction:
+            pieces = info.get("pieces", [])
+            split = "; ".join(
+                f"frames {p['first']}–{p['last']}: {p['frames']} "
+                f"({p['video_share']:.0%} of the video)"
+                for p in pieces
+            )
             raise RunFailed(
                 f"only {len(info.get('registered', []))} of {info['frames']} frames registered "
                 f"(needs {self.fraction:.0%})"
+                + (f"; mapping split into {len(pieces)} models: {split}" if len(pieces) > 1 else "")
             )
 
     def to_json(self) -> dict:

@@ -68,6 +68,8 @@ class Conf(StageConf):
     model's colours and every later stage use the frames as they are. peak_threshold:
     SIFT's (COLMAP's 0.0067; 0.002 also registered every seed, but on copper-15mm its
     extra features made matching 18× slower).
+    ba_global_ratio: the incremental mapper adjusts the whole model again each time it
+    has grown by this factor in frames or points (COLMAP: 1.1).
     threads: threads of extraction, matching and mapping (-1: every core). With 1 and
     the fixed random seed a run repeats exactly (docs/scoring.md, run-to-run spread);
     with several, the order in which threads finish changes the result a little.
@@ -92,6 +94,7 @@ class Conf(StageConf):
     fill_rounds: int = Field(2, ge=0)
     fill_max_frames: int = Field(200, ge=0)
     threads: int = Field(-1, ge=-1)
+    ba_global_ratio: float = Field(1.1, gt=1)
 
 
 confs = {"sequential-incremental": Conf()}
@@ -169,6 +172,7 @@ def _map(conf: Conf, db: Path, images: Path, models: Path) -> dict:
     options.triangulation.min_angle = conf.tri_min_angle_deg
     options.mapper.filter_min_tri_angle = conf.tri_min_angle_deg
     options.mapper.max_reg_trials = conf.max_reg_trials
+    options.ba_global_frames_ratio = options.ba_global_points_ratio = conf.ba_global_ratio
     options.random_seed = 0  # reproducible runs
     options.num_threads = held_to(conf.threads)
     return pycolmap.incremental_mapping(db, images, models, options=options)
@@ -190,6 +194,20 @@ def gaps(all_names: list[str], model_of: dict[str, int], margin: int = 1) -> lis
             else:
                 out.append((lo, hi))
     return out
+
+
+def model_pieces(models, all_names: list[str]) -> list[dict]:
+    """Each model's frames, first and last frame, and the share of the video span (from
+    the first extracted frame to the last) those two enclose; the largest first."""
+    idx = [frame_index(n) for n in all_names]
+    span = max(idx) - min(idx) + 1 if idx else 1
+    pieces = []
+    for r in models:
+        k = sorted(frame_index(r.images[i].name) for i in r.reg_image_ids())
+        if k:
+            share = (k[-1] - k[0] + 1) / span
+            pieces.append({"frames": len(k), "first": k[0], "last": k[-1], "video_share": share})
+    return sorted(pieces, key=lambda p: -p["frames"])
 
 
 def detection_image(image: np.ndarray, sigma_px: float, clip: float) -> np.ndarray:
@@ -289,6 +307,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     info = {
         "frames": n_frames,
         "models": sizes,
+        "pieces": model_pieces(models.values(), frame_names(images)),
         "filled_frames": filled,
         "timings_s": timings,
         "mapper": conf.mapper,

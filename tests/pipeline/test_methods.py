@@ -178,6 +178,34 @@ def test_the_registered_fraction_check_fails_the_run_with_its_reason(tmp_path):
         methods.MinRegistered(0.5)(Path(tmp_path))
 
 
+def test_a_split_run_names_each_piece_of_the_video_it_holds(tmp_path):
+    pieces = [
+        {"frames": 6, "first": 0, "last": 10, "video_share": 11 / 40},
+        {"frames": 4, "first": 20, "last": 27, "video_share": 8 / 40},
+    ]
+    info = {"frames": 20, "registered": ["x"] * 6, "registered_fraction": 0.3, "pieces": pieces}
+    (tmp_path / "sfm.json").write_text(json.dumps(info))
+    with pytest.raises(stage.RunFailed, match="split into 2 models: frames 0–10: 6 .28% of") as e:
+        methods.MinRegistered(0.5)(Path(tmp_path))
+    assert "frames 20–27: 4 (20% of the video)" in str(e.value)
+
+
+def test_model_pieces_of_two_models():
+    from types import SimpleNamespace
+
+    from formats.names import frame_name
+    from pipeline.sfm import model_pieces
+
+    def model(ks):
+        images = {i: SimpleNamespace(name=frame_name(k)) for i, k in enumerate(ks)}
+        return SimpleNamespace(images=images, reg_image_ids=lambda: list(images))
+
+    names = [frame_name(k) for k in range(0, 40, 2)]
+    pieces = model_pieces([model([30, 32, 34]), model([0, 2, 4, 6, 8])], names)
+    assert [p["frames"] for p in pieces] == [5, 3]
+    assert pieces[0] == {"frames": 5, "first": 0, "last": 8, "video_share": 9 / 39}
+
+
 def test_classic_is_videoscope_unwrap_with_003s_opencv_sfm_in_place_of_pycolmaps():
     unwrap = [(s.name, s.preset) for s in runner.plan("videoscope-unwrap")]
     for name, bundle in (("classic", True), ("classic-no-ba", False)):
