@@ -68,6 +68,17 @@ class Conf(StageConf):
     model's colours and every later stage use the frames as they are. peak_threshold:
     SIFT's (COLMAP's 0.0067; 0.002 also registered every seed, but on copper-15mm its
     extra features made matching 18× slower).
+    join_window / join_max_ratio / join_min_inliers: where mapping still splits after
+    gap filling, the last `join_window` registered frames of each piece, the first of the
+    next and every frame between are matched with each other at a looser ratio test
+    (COLMAP: 0.8) and a lower inlier count (COLMAP: 15), and mapping runs once more with
+    `join_min_inliers` for registration too; the result is kept where its largest model
+    holds more frames (0, the default: no joining). On stress-stainless-shake (25 mm,
+    0.6 mm of hand shake; `join_window` 10) the pieces of 51 and 23 frames became one of
+    103 of 107 and the panorama's coverage rose from 0.52 to 0.96, but the model bends at
+    the weak link (ATE 8.0 mm against 1.0 mm on the one piece; that piece's own frames
+    2-3 mm off where they were 0.5-1 mm), so it is not on until it can tell such a join
+    from a good one.
     ba_global_ratio: the incremental mapper adjusts the whole model again each time it
     has grown by this factor in frames or points (COLMAP: 1.1).
     threads: threads of extraction, matching and mapping (-1: every core). With 1 and
@@ -95,6 +106,9 @@ class Conf(StageConf):
     fill_max_frames: int = Field(200, ge=0)
     threads: int = Field(-1, ge=-1)
     ba_global_ratio: float = Field(1.1, gt=1)
+    join_window: int = Field(0, ge=0)
+    join_max_ratio: float = Field(0.9, gt=0, le=1)
+    join_min_inliers: int = Field(10, ge=3)
 
 
 confs = {"sequential-incremental": Conf()}
@@ -194,6 +208,52 @@ def gaps(all_names: list[str], model_of: dict[str, int], margin: int = 1) -> lis
             else:
                 out.append((lo, hi))
     return out
+
+
+def join_pairs(pieces: list[list[int]], frames: list[int], window: int) -> list[tuple]:
+    """Frame pairs (video indices) to match across each gap between pieces consecutive in
+    video order: every pair among the last `window` frames of one piece, the first
+    `window` of the next and all frames between."""
+    pieces = sorted((sorted(p) for p in pieces if p), key=lambda p: p[0])
+    pairs = set()
+    for a, b in zip(pieces, pieces[1:], strict=False):
+        lo, hi = a[-min(window, len(a))], b[min(window, len(b)) - 1]
+        near = [k for k in sorted(frames) if lo <= k <= hi]
+        pairs.update((x, y) for i, x in enumerate(near) for y in near[i + 1 :])
+    return sorted(pairs)
+
+
+def join_pieces(conf: Conf, db: Path, images: Path, models: dict, work: Path):
+    """Match across the gaps between the models (join_pairs, looser thresholds) and map
+    again with looser registration: (the new models, record) — the old ones where the new
+    largest model holds no more frames."""
+    pieces = [[frame_index(r.images[i].name) for i in r.reg_image_ids()] for r in models.values()]
+    frames = [frame_index(n) for n in frame_names(images)]
+    pairs = join_pairs(pieces, frames, conf.join_window)
+    pairs_file = work / "join_pairs.txt"
+    pairs_file.write_text("".join(f"{frame_name(x)} {frame_name(y)}\n" for x, y in pairs))
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = held_to(conf.threads)
+    matching.sift.max_ratio = conf.join_max_ratio
+    verification = pycolmap.TwoViewGeometryOptions()
+    verification.min_num_inliers = conf.join_min_inliers
+    pairing = pycolmap.ImportedPairingOptions()
+    pairing.match_list_path = str(pairs_file)
+    pycolmap.match_image_pairs(
+        db, matching_options=matching, pairing_options=pairing, verification_options=verification
+    )
+    looser = conf.model_copy(
+        update={"abs_pose_min_inliers": conf.join_min_inliers, "min_matches": conf.join_min_inliers}
+    )
+    out = work / "models-join"
+    out.mkdir()
+    joined = _map(looser, db, images, out)
+    size = {
+        k: max((r.num_reg_images() for r in m.values()), default=0)
+        for k, m in (("before", models), ("after", joined))
+    }
+    record = {"pairs": len(pairs), "largest_before": size["before"], "largest_after": size["after"]}
+    return (joined if size["after"] > size["before"] else models), record
 
 
 def model_pieces(models, all_names: list[str]) -> list[dict]:
@@ -302,9 +362,16 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
             len(new_names),
             len(todo),
         )
+    join = None
+    if len(models) > 1 and conf.join_window > 0:
+        with timed(timings, "join"):
+            models, join = join_pieces(conf, db, images, models, work)
+        best = max(models.values(), key=lambda r: r.num_reg_images(), default=None)
+        log.info("sfm: joining pieces: largest model %(largest_before)d → %(largest_after)d", join)
     n_frames = len(frame_names(images))
     sizes = sorted((r.num_reg_images() for r in models.values()), reverse=True)
     info = {
+        "join": join,
         "frames": n_frames,
         "models": sizes,
         "pieces": model_pieces(models.values(), frame_names(images)),

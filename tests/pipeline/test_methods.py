@@ -245,3 +245,14 @@ def test_an_unexpected_error_still_ends_run_json_as_failed(
     record = json.loads((tmp_path / "run" / "run.json").read_text())
     assert record["status"] == "failed" and record["reason"].startswith("interrupted: ")
     assert expected.__name__ in record["reason"] and "frames" in record["timings_s"]
+
+
+def test_join_pairs_span_each_gap_between_consecutive_pieces():
+    from pipeline.sfm import join_pairs
+
+    frames = list(range(0, 30))
+    pieces = [list(range(20, 30)), list(range(0, 12))]  # given in any order; 12-19 in none
+    pairs = join_pairs(pieces, frames, window=3)
+    near = set(range(9, 23))  # the last 3 of the first piece … the first 3 of the second
+    assert set(pairs) == {(x, y) for x in near for y in near if x < y}
+    assert join_pairs([list(range(10))], frames, 3) == []  # one piece: nothing to join
