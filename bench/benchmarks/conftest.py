@@ -7,7 +7,23 @@ added to the JSON report under "ratios" and printed at the end.
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
+
+BOREBENCH = str(Path(sys.executable).with_name("borebench"))
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory) -> tuple[Path, Path]:
+    """The `tiny` dataset and its default videoscope-unwrap run, made once."""
+    root = tmp_path_factory.mktemp("tiny-run")
+    dataset, run = root / "tiny", root / "run"
+    subprocess.run([BOREBENCH, "render", "tiny", "-o", str(dataset)], check=True)
+    subprocess.run([BOREBENCH, "reconstruct", str(dataset), "-o", str(run)], check=True)
+    return dataset, run
 
 
 @pytest.fixture

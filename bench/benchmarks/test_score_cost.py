@@ -21,15 +21,6 @@ def _cases() -> list[str]:
     return ["tiny", *(c for c in extra.split(",") if c)]
 
 
-@pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory) -> tuple[Path, Path]:
-    root = tmp_path_factory.mktemp("score-cost")
-    dataset, run = root / "tiny", root / "run"
-    subprocess.run([BOREBENCH, "render", "tiny", "-o", str(dataset)], check=True)
-    subprocess.run([BOREBENCH, "reconstruct", str(dataset), "-o", str(run)], check=True)
-    return dataset, run
-
-
 @pytest.mark.parametrize("case", _cases())
 def test_score_cost(benchmark, request, case):
     if case == "tiny":

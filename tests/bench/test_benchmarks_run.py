@@ -15,6 +15,7 @@ QUICK = (
     "test_reproject_throughput.py",
     "test_render_throughput.py",
     "test_score_cost.py",
+    "test_unwrap_stages.py",
     "test_unwrap_throughput.py",
 )
 # Left to `scripts/perf.sh`: test_sweep_scaling.py (two real Dask sweeps of six jobs,
