@@ -800,11 +800,14 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
 def resolve_scene_path(scene: str | Path) -> Path:
     """A preset name (``tiny``) or a path to a TOML file."""
     path = Path(scene)
+    preset = SCENES_DIR / f"{scene}.toml"
+    if path.is_dir() and preset.is_file() and path.suffix != ".toml":
+        # A folder named like a preset (a dataset rendered into ./tiny) is not a scene file.
+        return preset
     if path.suffix == ".toml" or path.exists():
         if not path.is_file():
             raise SpecError(f"{path}: no such scene file")
         return path
-    preset = SCENES_DIR / f"{scene}.toml"
     if not preset.is_file():
         names = ", ".join(p.stem for p in sorted(SCENES_DIR.glob("*.toml")))
         raise SpecError(f"{scene}: not a scene file nor a preset (presets: {names})")

@@ -80,6 +80,17 @@ def test_unknown_preset_lists_the_presets():
         load_spec("no-such-scene")
 
 
+def test_a_folder_named_like_a_preset_does_not_hide_it(tmp_path, monkeypatch):
+    from sim.spec import resolve_scene_path
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "tiny").mkdir()  # e.g. `borebench render tiny -o tiny` made it
+    assert resolve_scene_path("tiny") == SCENES_DIR / "tiny.toml"
+    (tmp_path / "mine").mkdir()
+    with pytest.raises(SpecError, match="mine: no such scene file"):
+        resolve_scene_path("mine")
+
+
 def test_every_preset_validates():
     names = [p.stem for p in sorted(SCENES_DIR.glob("*.toml"))]
     assert "tiny" in names
