@@ -39,6 +39,13 @@ class Inspection:
         return self.diameter if self.section == "round" else max(self.width, self.height)
 
     @property
+    def aspect(self) -> float:
+        """A box's smaller side over its larger (1 for a round pipe or a square box)."""
+        if self.section == "round":
+            return 1.0
+        return min(self.width, self.height) / max(self.width, self.height)
+
+    @property
     def perimeter(self) -> float:
         if self.section == "round":
             return math.pi * self.diameter

@@ -46,10 +46,13 @@ confs = {"one-diameter": Conf()}
 
 
 def measured_sizes(
-    pts: np.ndarray, path, section: str, size: float, conf: Conf
+    pts: np.ndarray, path, section: str, size: float, conf: Conf, aspect: float = 1.0
 ) -> list[dict[str, Any]]:
-    """Centre and size (diameter, or the larger side of a box) of free-size section fits."""
-    found, sizes = free_size_sections(pts, path, section, size, conf.slice_sizes, conf.min_points)
+    """Centre and size (diameter, or the larger side of a box of the known `aspect`) of
+    free-size section fits."""
+    found, sizes = free_size_sections(
+        pts, path, section, size, conf.slice_sizes, conf.min_points, aspect
+    )
     pairs = zip(found, sizes, strict=True)
     return [{"centre": f.centre.tolist(), "size_m": float(z)} for f, z in pairs]
 
@@ -83,7 +86,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     )
     if not sections:
         raise InputError(f"{sparse}: no section could be fitted to {len(pts)} points")
-    measured = measured_sizes(pts, path, insp.section, insp.size, conf)
+    measured = measured_sizes(pts, path, insp.section, insp.size, conf, insp.aspect)
     spacing = conf.spacing_sizes * insp.size
     model = PipeModel.from_sections(sections, first_image_up(rec), spacing)
     # Reach from behind the first camera to the wall the last one sees ahead of it.

@@ -371,10 +371,16 @@ def free_size_sections(
     size: float,
     slice_sizes: float,
     min_points: int,
+    aspect: float = 1.0,
 ) -> tuple[list[Section], np.ndarray]:
     """Sections `slice_sizes` sizes long fitted with a free size (starting from `size`),
-    and each one's size: the diameter, or the larger side of a box."""
-    kwargs = {"radius": size / 2} if section == "round" else {"width": size, "height": size}
+    and each one's size: the diameter, or the larger side of a box. A box keeps its known
+    shape, `aspect` (smaller side over larger), and only its scale is free: a square fit
+    to a 30 × 20 mm duct sized it 21 mm, and the scale came out 43 % too large."""
+    if section == "round":
+        kwargs = {"radius": size / 2}
+    else:
+        kwargs = {"width": size, "height": size * aspect}
     found = fit_sections(
         points,
         path,

@@ -61,10 +61,16 @@ confs["laser-size"] = confs["known-size"].model_copy(update={"size_from": "laser
 
 
 def measure_scale(
-    rec: pycolmap.Reconstruction, section: str, size: float, conf: Conf, entry_only: bool = False
+    rec: pycolmap.Reconstruction,
+    section: str,
+    size: float,
+    conf: Conf,
+    entry_only: bool = False,
+    aspect: float = 1.0,
 ) -> dict:
     """Known size over fitted size, from free-size fits of about one size long each
-    (with `entry_only`, those within conf.entry_sizes sizes of the path's start)."""
+    (with `entry_only`, those within conf.entry_sizes sizes of the path's start; a box of
+    the known `aspect`, smaller side over larger, its larger side the size)."""
     pts, centres = model_points(rec), camera_centres(rec)
     if len(pts) < conf.min_points or len(centres) < 2:
         raise InputError(f"too few points ({len(pts)}) or cameras ({len(centres)}) to fit")
@@ -76,7 +82,7 @@ def measure_scale(
     # Continued past the ends: the wall ahead of the last camera is seen, and fitted too.
     path = extend_path(smooth_path(centres, spacing=guess / 2), before=guess, after=6 * guess)
     sections, fitted = free_size_sections(
-        pts, path, section, guess, conf.slice_sizes, conf.min_points
+        pts, path, section, guess, conf.slice_sizes, conf.min_points, aspect
     )
     if sections and entry_only:
         along = path.project(np.array([sec.centre for sec in sections]))
@@ -170,7 +176,9 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     size, source = inspection.size, "inspection.json (nominal)"
     if conf.size_from == "laser":
         size, source = laser_ring_diameter(inputs.get("laser_rings"))
-    info = measure_scale(rec, inspection.section, size, conf, entry_only=inspection.changes_size)
+    info = measure_scale(
+        rec, inspection.section, size, conf, inspection.changes_size, inspection.aspect
+    )
     info["known_size_from"] = source
     if conf.local and info["sections"] >= 3:
         s_k, k = local_scales(info, conf.smooth_sections)

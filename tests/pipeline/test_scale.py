@@ -93,3 +93,36 @@ def test_the_laser_size_is_the_median_of_the_usable_rings(tmp_path):
         laser_ring_diameter(path)
     with pytest.raises(InputError, match="needs the laser rings"):
         laser_ring_diameter(None)
+
+
+def box_model(width: float, height: float):
+    """A straight width × height duct 0.3 m long along x, at 100 model units per metre."""
+    rng = np.random.default_rng(1)
+    x = rng.uniform(0, 0.3, 20000)
+    t = rng.uniform(0, 2 * (width + height), len(x))  # arc length round the section
+    y = np.where(t < width, t - width / 2, np.where(t < width + height, width / 2, 0.0))
+    z = np.where(t < width, -height / 2, np.where(t < width + height, t - width - height / 2, 0.0))
+    rest = t >= width + height
+    u = t[rest] - width - height
+    y[rest] = np.where(u < width, width / 2 - u, -width / 2)
+    z[rest] = np.where(u < width, height / 2, height / 2 - (u - width))
+    rec = pycolmap.Reconstruction()
+    cam = pycolmap.Camera(
+        model="PINHOLE", width=100, height=100, params=[50, 50, 50, 50], camera_id=1
+    )
+    rec.add_camera_with_trivial_rig(cam)
+    for i, cx in enumerate(np.linspace(0.0, 0.25, 60)):
+        image = pycolmap.Image(name=f"{i:06d}.png", camera_id=1, image_id=i + 1)
+        c = np.array([[100 * cx], [0.0], [-0.2]])
+        rec.add_image_with_trivial_frame(image, pycolmap.Rigid3d(np.hstack([np.eye(3), -c])))
+    for p in np.stack([x, y, z], 1) * 100:
+        rec.add_point3D(p, pycolmap.Track(), np.zeros(3, np.uint8))
+    return rec
+
+
+def test_a_non_square_duct_is_scaled_by_its_known_shape():
+    rec = box_model(0.030, 0.020)
+    info = measure_scale(rec, "box", 0.030, CONF, aspect=2 / 3)
+    assert info["scale"] == pytest.approx(0.01, rel=0.01)
+    square = measure_scale(box_model(0.030, 0.020), "box", 0.030, CONF)  # the old fit
+    assert abs(square["scale"] - 0.01) > 0.1 * 0.01
