@@ -101,9 +101,9 @@ def apparent_motion(corners: np.ndarray, before: np.ndarray, after: np.ndarray):
     return float(np.median(shift)), float(ok.mean())
 
 
-def track_corners(grey: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+def track_corners(grey: np.ndarray) -> np.ndarray:
     """Corners worth tracking in a grey image (Shi-Tomasi, at most 300, 8 px apart)."""
-    found = cv2.goodFeaturesToTrack(grey, 300, 0.01, 8, mask=mask)
+    found = cv2.goodFeaturesToTrack(grey, 300, 0.01, 8)
     return np.zeros((0, 1, 2), np.float32) if found is None else found
 
 

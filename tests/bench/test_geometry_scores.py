@@ -210,7 +210,7 @@ def test_points_far_off_a_mesh_are_measured_to_its_box(setup):
     diagonal = float(np.linalg.norm(v.max(0) - v.min(0)))
     corner = v.max(0)
     far = corner + [2 * FAR_DIAGONALS * diagonal, 0, 0]
-    near = v[:3] * 1.0
+    near = v[:3]
     d = point_to_mesh(np.vstack([near, far, far * 1e6]), v, t)
     assert d[:3] == pytest.approx(0, abs=1e-6)  # vertices lie on the mesh
     # Within a tenth of the true distance, which is at least the box's.
