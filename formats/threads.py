@@ -39,6 +39,12 @@ def held_to(requested: int) -> int:
     return budget if requested < 1 else min(requested, budget)
 
 
+def pool_size(requested: int = -1) -> int:
+    """Threads for a pool: `requested` (-1: every core) within the budget."""
+    workers = held_to(requested)
+    return workers if workers >= 1 else os.cpu_count() or 1
+
+
 def job_environment(threads: int | None) -> dict[str, str]:
     """Environment variables that hold a child process to `threads` (None: nothing)."""
     if threads is None:
@@ -70,8 +76,7 @@ def ordered_map(fn: Callable[[T], R], items: Iterable[T], threads: int = -1) -> 
     """fn of each item, in order, on a pool of `threads` threads (-1: every core, within
     the budget), a few items ahead at most. For work that releases the GIL (OpenCV, most
     of NumPy, image codecs)."""
-    workers = held_to(threads)
-    workers = workers if workers >= 1 else os.cpu_count() or 1
+    workers = pool_size(threads)
     with ThreadPoolExecutor(workers) as pool:
         pending: deque = deque()
         for item in items:

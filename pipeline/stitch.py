@@ -1,9 +1,11 @@
 """Stage: weighted stitching of the unwrapped strips into one panorama of the wall.
 
-The strips are already in the panorama's (s, θ) grid, so stitching is placement by each
-frame's s (001, Fig. 8) and a weighted average (001, 4.1). Exposure compensation: the
-gain of each strip against its predecessor from their overlap, chained, with the mean
-log gain held at zero.
+The strips the unwrap stage planned are made here from their frames (strips.py) as they
+are needed, on every core, twice (once to measure, once to blend), which costs less than
+writing and reading them as images. They are already in the panorama's (s, θ) grid, so
+stitching is placement by each frame's s (001, Fig. 8) and a weighted average (001, 4.1).
+Exposure compensation: the gain of each strip against its predecessor from their
+overlap, chained, with the mean log gain held at zero.
 
 With `align` (BoreBench's addition) the placement is checked by the images themselves:
 each strip is matched against its next neighbours where they overlap (normalised
@@ -18,26 +20,38 @@ per strip by least squares, weakly tied to its SfM placement.
 from __future__ import annotations
 
 import logging
+import threading
 from collections import deque
 from collections.abc import Iterable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 from pydantic import Field
 
+from formats.errors import InputError
 from formats.files import read_json_object, write_json
 from formats.grid import SThetaGrid
 from formats.images import read_png, write_png
 from formats.layout import RUN
-from formats.threads import ordered_map
+from formats.threads import ordered_map, pool_size
 
+from .colmap_model import read_model, registered_images
+from .pipe_model import PipeModel
 from .stage import Produced, StageConf
+from .strips import StripMaker
 
 log = logging.getLogger(__name__)
 
 NAME = "stitch"
-INPUTS = {"strips": Produced("unwrap"), "unwrap": Produced("unwrap.json")}
+INPUTS = {
+    "unwrap": Produced("unwrap.json"),
+    "images": Produced(f"{RUN.sfm}/images"),
+    "mask": Produced(RUN.frames_mask, optional=True),
+    "sparse": Produced(RUN.sparse),
+    "fit": Produced(RUN.fit),
+}
 OUTPUTS = (RUN.panorama, RUN.panorama_grid)
 
 
@@ -48,8 +62,10 @@ class Conf(StageConf):
     align_gaps: strip i is matched with i + gap (far gaps measure the scale, near ones see
     the same wall alike); align_prior: the weight tying each strip to its SfM placement
     ("pairs" only); align_window_mm: the scale error is measured locally over this length
-    of pipe (0: one for the whole panorama); align_min_pairs: fewer matched pairs leave the
-    SfM placement alone."""
+    of pipe (0: one for the whole panorama); align_rows: at most this many rows of each
+    overlap are matched; align_min_pairs: fewer matched pairs leave the
+    SfM placement alone. cache_mb: strips made to measure are kept for blending up to
+    this much memory; the rest are made again (0: all)."""
 
     exposure_compensation: bool = True
     min_weight: float = Field(0.02, ge=0)
@@ -60,6 +76,9 @@ class Conf(StageConf):
     align_window_mm: float = Field(60.0, ge=0)
     align_min_pairs: int = Field(100, ge=0)
     align_prior: float = Field(0.05, gt=0)
+    align_rows: int = Field(128, ge=16)
+    align_col_step: int = Field(2, ge=1)
+    cache_mb: float = Field(1024.0, ge=0)
 
 
 confs = {"weighted": Conf()}
@@ -68,6 +87,9 @@ confs["weighted-pairs"] = confs["weighted"].model_copy(update={"align": "pairs"}
 
 SRGB_GAMMA = 2.2  # blending and exposure ratios work on (approximately) linear intensities
 TO_LINEAR = ((np.arange(256, dtype=np.float32) / 255.0) ** SRGB_GAMMA).astype(np.float32)
+# Exposure gains are ratios of sums over the overlap: every 4th row and column tells
+# them as well as all (tested), at 1/16 of the cost.
+GAIN_STEP = 4
 
 
 class Blender:
@@ -79,21 +101,39 @@ class Blender:
 
     def __init__(self, height: int, width: int) -> None:
         self.num = np.zeros((height, width, 3), np.float32)
-        self.den = np.zeros((height, width), np.float32)
+        self.den = np.zeros((height, width), np.float32)  # sums of alpha (0..255 each)
+
+    @staticmethod
+    def weigh(rgba: np.ndarray, gain: float = 1.0) -> tuple[np.ndarray, np.ndarray, float]:
+        """An RGBA uint8 strip ready to add: colour × weight (uint16), weight and the
+        scale that makes them the average's terms. A worker thread computes them; the
+        blender only sums (OpenCV: six times NumPy's broadcasting here)."""
+        import cv2
+
+        alpha = cv2.extractChannel(rgba, 3)
+        rgb = cv2.cvtColor(rgba, cv2.COLOR_RGBA2RGB)
+        num = cv2.multiply(rgb, cv2.merge([alpha] * 3), dtype=cv2.CV_16U)
+        return num, alpha, gain ** (1 / SRGB_GAMMA) / 255
+
+    def add_weighted(self, row0: int, weighed: tuple[np.ndarray, np.ndarray, float]) -> None:
+        """Add a weighed strip whose first row is `row0`."""
+        import cv2
+
+        num, alpha, scale = weighed
+        rows = slice(row0, row0 + len(alpha))
+        into = self.num[rows]  # a view: OpenCV sums into it in place
+        cv2.addWeighted(num, scale, into, 1.0, 0.0, dst=into, dtype=cv2.CV_32F)
+        cv2.accumulate(alpha, self.den[rows])
 
     def add(self, row0: int, rgba: np.ndarray, gain: float = 1.0) -> None:
         """Add an RGBA uint8 strip (weight in alpha) whose first row is `row0`."""
-        rows = slice(row0, row0 + len(rgba))
-        alpha = rgba[..., 3]
-        self.num[rows] += (
-            rgba[..., :3] * (alpha * np.float32(gain ** (1 / SRGB_GAMMA) / 255))[..., None]
-        )
-        self.den[rows] += alpha * np.float32(1 / 255)
+        self.add_weighted(row0, self.weigh(rgba, gain))
 
     def result(self, min_weight: float) -> tuple[np.ndarray, np.ndarray]:
         """sRGB uint8 panorama and its coverage mask."""
-        covered = self.den > min_weight
-        rgb = self.num / np.maximum(self.den, 1e-12)[..., None]
+        den = self.den * np.float32(1 / 255)  # the sums of alpha, as weights 0..1
+        covered = den > min_weight
+        rgb = self.num / np.maximum(den, 1e-12)[..., None]
         rgb[~covered] = 0.0
         return np.clip(np.round(rgb), 0, 255).astype(np.uint8), covered
 
@@ -102,7 +142,38 @@ def luminance(rgba: np.ndarray) -> np.ndarray:
     """Approximately linear luminance of a strip (the sRGB grey, linearised)."""
     import cv2
 
-    return TO_LINEAR[cv2.cvtColor(np.ascontiguousarray(rgba[..., :3]), cv2.COLOR_RGB2GRAY)]
+    code = cv2.COLOR_RGBA2GRAY if rgba.shape[-1] == 4 else cv2.COLOR_RGB2GRAY
+    return cv2.LUT(cv2.cvtColor(np.ascontiguousarray(rgba), code), TO_LINEAR)
+
+
+class StripCache:
+    """Strips made in the measuring pass, kept for the blending pass within a memory
+    budget (thread-safe: workers offer, the blending pass takes)."""
+
+    def __init__(self, budget_bytes: float) -> None:
+        self.budget, self.used = budget_bytes, 0
+        self.strips: dict[str, np.ndarray] = {}
+        self.lock = threading.Lock()
+
+    def offer(self, name: str, rgba: np.ndarray) -> None:
+        with self.lock:
+            if self.used + rgba.nbytes <= self.budget:
+                self.strips[name] = rgba
+                self.used += rgba.nbytes
+
+    def take(self, name: str) -> np.ndarray | None:
+        with self.lock:
+            rgba = self.strips.pop(name, None)
+            self.used -= 0 if rgba is None else rgba.nbytes
+            return rgba
+
+
+def gain_sample(row0: int, rgba: np.ndarray, step: int = GAIN_STEP) -> tuple:
+    """A strip's (row0, linear luminance, alpha) on every `step`-th row and column of the
+    panorama's grid, in units of `step` rows: the samples of two strips coincide."""
+    k0 = (-row0) % step
+    sub = rgba[k0::step, ::step]
+    return (row0 + k0) // step, luminance(sub), np.ascontiguousarray(sub[..., 3])
 
 
 def pair_gain(a: tuple, b: tuple) -> float:
@@ -122,29 +193,42 @@ def pair_gain(a: tuple, b: tuple) -> float:
     return float(np.clip((w[ok] * la[ok]).sum() / max((w[ok] * lb[ok]).sum(), 1e-12), 0.25, 4))
 
 
-def _smooth(x: np.ndarray, sigma: float, factor: int = 4) -> np.ndarray:
-    """Gaussian blur of a smooth quantity, computed at 1/factor resolution (the local
-    statistics need no more; four times cheaper per axis)."""
+def _blurred_small(x: np.ndarray, sigma: float, factor: int) -> np.ndarray:
+    """Gaussian blur of a smooth quantity at 1/factor resolution (local statistics need
+    no more; `factor`² times cheaper)."""
     import cv2
 
-    h, w = x.shape
-    small = cv2.resize(x, (max(1, w // factor), max(1, h // factor)), interpolation=cv2.INTER_AREA)
-    small = cv2.GaussianBlur(small, (0, 0), sigma / factor)
-    return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+    h, w = (max(1, n // factor) for n in x.shape)
+    # A whole factor: OpenCV's fast path (the last few rows and columns are left out).
+    small = cv2.resize(x[: h * factor, : w * factor], (w, h), interpolation=cv2.INTER_AREA)
+    return cv2.GaussianBlur(small, (0, 0), sigma / factor)
 
 
-def normalised_strip(lum: np.ndarray, alpha: np.ndarray, sigma: float) -> np.ndarray:
+def normalised_strip(
+    lum: np.ndarray, alpha: np.ndarray, sigma: float, factor: int = 4
+) -> np.ndarray:
     """Local-contrast-normalised luminance of a strip (Gaussian window `sigma` pixels),
-    zero where it has little weight."""
+    zero where it has little weight. The local mean and deviation are computed at
+    1/factor resolution and brought back to every pixel."""
+    import cv2
+
     w = (alpha > 64).astype(np.float32)
-    norm = np.maximum(_smooth(w, sigma), 1e-3)
-    mean = _smooth(lum * w, sigma) / norm
-    var = _smooth((lum - mean) ** 2 * w, sigma) / norm
-    return ((lum - mean) / np.sqrt(var + 1e-6) * w).astype(np.float32)
+    lw = lum * w
+    norm = np.maximum(_blurred_small(w, sigma, factor), 1e-3)
+    mean = _blurred_small(lw, sigma, factor) / norm
+    var = np.maximum(_blurred_small(lw * lum, sigma, factor) / norm - mean**2, 0.0)
+    size = (lum.shape[1], lum.shape[0])
+    mean = cv2.resize(mean, size, interpolation=cv2.INTER_LINEAR)
+    inv_dev = cv2.resize(1.0 / np.sqrt(var + 1e-6), size, interpolation=cv2.INTER_LINEAR)
+    return ((lum - mean) * inv_dev * w).astype(np.float32, copy=False)
 
 
 def pair_offset(
-    a: tuple[int, np.ndarray], b: tuple[int, np.ndarray], search: int, max_rows: int = 256
+    a: tuple[int, np.ndarray],
+    b: tuple[int, np.ndarray],
+    search: int,
+    max_rows: int = 256,
+    col_search: int | None = None,
 ) -> tuple[float, float, float] | None:
     """Shift (rows, columns) that moves strip b onto strip a from where their rows put
     it, and the match score.
@@ -152,7 +236,8 @@ def pair_offset(
     Strips are (first row, normalised image); columns wrap around the pipe. At most
     `max_rows` rows from the middle of the overlap are matched, at full resolution (at
     half resolution the sub-pixel peak locks onto whole pixels and underestimates the
-    small shifts the scale error makes). Sub-pixel peak.
+    small shifts the scale error makes). Sub-pixel peak. `search` rows and `col_search`
+    columns (default: `search`) each way.
     """
     import cv2
 
@@ -164,7 +249,8 @@ def pair_offset(
     lo, hi = max(lo, mid - max_rows // 2), min(hi, mid + max_rows // 2)
     tmpl = nb[lo - rb : hi - rb]
     band = na[lo - ra - search : hi - ra + search]
-    region = np.concatenate([band[:, -search:], band, band[:, :search]], axis=1)
+    cs = search if col_search is None else col_search
+    region = np.concatenate([band[:, -cs:], band, band[:, :cs]], axis=1)
     mask = (np.abs(tmpl) > 0).astype(np.float32)
     if mask.mean() < 0.05:
         return None
@@ -178,7 +264,7 @@ def pair_offset(
         return 0.0 if abs(den) < 1e-12 else 0.5 * (m - p) / den
 
     dr = r + vertex(score[r - 1, c], score[r, c], score[r + 1, c]) - search
-    dc = c + vertex(score[r, c - 1], score[r, c], score[r, c + 1]) - search
+    dc = c + vertex(score[r, c - 1], score[r, c], score[r, c + 1]) - cs
     return float(dr), float(dc), float(score[r, c])
 
 
@@ -252,40 +338,73 @@ def chain_gains(pair_gains: list[float]) -> np.ndarray:
     return np.exp(log_g - log_g.mean())
 
 
+def strip_features(
+    row0: int, rgba: np.ndarray, sigma: float, align: bool, col_step: int = 1
+) -> tuple:
+    """What the measuring pass needs of a strip: (row0, its gain sample, its normalised
+    luminance when `align`, else None), the latter averaged over `col_step` columns."""
+    if not align:
+        return row0, gain_sample(row0, rgba), None
+    import cv2
+
+    lum, alpha = luminance(rgba), cv2.extractChannel(rgba, 3)
+    if col_step > 1:
+        size = (lum.shape[1] // col_step, lum.shape[0])
+        cols = size[0] * col_step
+        lum = cv2.resize(lum[:, :cols], size, interpolation=cv2.INTER_AREA)
+        alpha = cv2.resize(alpha[:, :cols], size, interpolation=cv2.INTER_AREA)
+    return row0, gain_sample(row0, rgba), normalised_strip(lum, alpha, sigma)
+
+
 def scan_strips(
-    strips: Iterable[tuple[int, np.ndarray, np.ndarray]],
+    strips: Iterable[tuple[int, tuple, np.ndarray | None]],
     px_per_m: float,
     conf: Conf,
     align: bool,
 ) -> tuple[list[float], np.ndarray, np.ndarray]:
-    """One pass over the strips, given as (row0, luminance, alpha), holding only the last
-    few: the exposure gains between neighbours, the neighbour matches (rows i, j, row
-    separation, d_row, d_col, score) when `align`, and each strip's row0."""
-    sigma = 2e-3 * px_per_m
+    """One pass over the strips, given as `strip_features`, holding only the last few:
+    the exposure gains between neighbours, the neighbour matches (rows i, j, row
+    separation, d_row, d_col, score) when `align`, and each strip's row0. The matches
+    run on a pool of threads beside the strips' own (OpenCV releases the GIL)."""
     search = max(3, int(round(conf.align_search_mm * 1e-3 * px_per_m)))
     gaps = conf.align_gaps if align else []
-    recent: deque = deque(maxlen=max(gaps, default=0) + 1)  # (index, row0, lum, alpha, norm)
-    gains, pairs, rows = [], [], []
-    for i, (row0, lum, alpha) in enumerate(strips):
-        norm = normalised_strip(lum, alpha, sigma) if align else None
-        if recent:
-            gains.append(pair_gain(recent[-1][1:4], (row0, lum, alpha)))
-        for j, row_j, _, _, norm_j in recent:
-            if i - j in gaps:
-                found = pair_offset((row_j, norm_j), (row0, norm), search)
-                if found is not None and found[2] > 0.3:
-                    pairs.append((j, i, row0 - row_j, *found))
-        recent.append((i, row0, lum, alpha, norm))
-        rows.append(row0)
+    recent: deque = deque(maxlen=max(gaps, default=0) + 1)  # (index, row0, sample, norm)
+    gains, jobs, rows = [], [], []
+    workers = pool_size()
+    with ThreadPoolExecutor(workers) as pool:
+        for i, (row0, sample, norm) in enumerate(strips):
+            if recent:
+                gains.append(pair_gain(recent[-1][2], sample))
+            for j, row_j, _, norm_j in recent:
+                if i - j in gaps:
+                    found = pool.submit(
+                        pair_offset,
+                        (row_j, norm_j),
+                        (row0, norm),
+                        search,
+                        conf.align_rows,
+                        max(3, search // conf.align_col_step),
+                    )
+                    jobs.append((j, i, row0 - row_j, found))
+            recent.append((i, row0, sample, norm))
+            rows.append(row0)
+            if len(jobs) > 4 * workers:  # hold the strips waiting for a match to a few
+                jobs[-4 * workers][3].result()
+    step = conf.align_col_step
+    pairs = [(j, i, sep, *f.result()) for j, i, sep, f in jobs if f.result() is not None]
+    pairs = [(j, i, sep, dr, dc * step, sc) for j, i, sep, dr, dc, sc in pairs if sc > 0.3]
     if align:
         log.info("stitch: %d strip pairs matched for alignment", len(pairs))
     return gains, np.array(pairs, float).reshape(-1, 6), np.array(rows, float)
 
 
 def align_strips(loaded: list, px_per_m: float, conf: Conf) -> tuple[np.ndarray, dict]:
-    """Shifts (rows, columns) of each strip, given as (row0, luminance, alpha), that make
+    """Shifts (rows, columns) of each strip, given as (row0, RGBA), that make
     neighbouring strips agree."""
-    _, pairs, rows = scan_strips(loaded, px_per_m, conf, align=True)
+    sigma = 2e-3 * px_per_m
+    step = conf.align_col_step
+    feats = (strip_features(row0, rgba, sigma, True, step) for row0, rgba in loaded)
+    _, pairs, rows = scan_strips(feats, px_per_m, conf, align=True)
     return offsets_from_pairs(pairs, rows, px_per_m, conf)
 
 
@@ -318,43 +437,74 @@ def offsets_from_pairs(
     return np.c_[b_row * (rows - np.median(rows)), np.zeros(n)], info
 
 
+def placed(row0: int, rgba: np.ndarray, height: int) -> tuple[int, np.ndarray]:
+    """A strip's first row and rows, cut to the panorama's [0, height)."""
+    if row0 < 0 or row0 + len(rgba) > height:
+        rgba = rgba[max(0, -row0) : height - row0]
+        row0 = max(row0, 0)
+    return row0, rgba
+
+
+def read_strip_maker(plan: dict, inputs: dict[str, Path | None]):
+    """The run's strip maker and a function making the planned strip of a record."""
+    rec = read_model(inputs["sparse"])
+    poses = {im.name: im.cam_from_world().matrix() for im in registered_images(rec)}
+    missing = [r["name"] for r in plan["strips"] if r["name"] not in poses]
+    if missing:
+        raise InputError(
+            f"{inputs['unwrap']}: strips: {missing[:3]} not registered in {inputs['sparse']}"
+        )
+    fit = read_json_object(inputs["fit"], "a fit.json written by the fit stage")
+    mask = read_png(inputs["mask"]) if inputs.get("mask") is not None else None
+    maker = StripMaker.from_plan(
+        plan, PipeModel.from_json(fit["centreline"]), next(iter(rec.cameras.values())), mask
+    )
+
+    def make(r: dict) -> np.ndarray:
+        image = read_png(inputs["images"] / r["name"])
+        return maker.strip(image, poses[r["name"]], (r["row0"], r["row1"]))
+
+    return make
+
+
 def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     out_dir = Path(out_dir)
     pano_path = out_dir / RUN.panorama
-    strips_dir = inputs["strips"]
     info = read_json_object(inputs["unwrap"], "unwrap.json written by the unwrap stage")
     strips = info["strips"]
     height = int(np.ceil(info["length_m"] * info["px_per_m"]))
     blender = Blender(height, info["width_px"])
-
-    def read(rec: dict) -> np.ndarray:
-        return read_png(strips_dir / rec["name"])
-
-    # Two passes over the files, so that memory holds a few strips, not all of them
+    make = read_strip_maker(info, inputs)
+    # Two passes over the frames, so that memory holds a few strips, not all of them
     # (6.8 GB for the 1.83 m box-oil preset when it held all): gains and matches, then
-    # blending with them.
+    # blending with them. Strips are made a few ahead on every core.
     align = conf.align != "none" and len(strips) > 1
+    sigma = 2e-3 * info["px_per_m"]
+    cache = StripCache(conf.cache_mb * 2**20)
 
-    def read_luminance(rec: dict) -> tuple:
-        rgba = read(rec)
-        return rec["row0"], luminance(rgba), rgba[..., 3]
+    def measured(r: dict) -> tuple:
+        rgba = make(r)
+        cache.offer(r["name"], rgba)
+        return strip_features(r["row0"], rgba, sigma, align, conf.align_col_step)
 
-    # Strips are decoded a few ahead on every core (PNG decoding releases the GIL).
-    lums = ordered_map(read_luminance, strips)
-    pair_gains, pairs, rows = scan_strips(lums, info["px_per_m"], conf, align)
+    feats = ordered_map(measured, strips)
+    pair_gains, pairs, rows = scan_strips(feats, info["px_per_m"], conf, align)
     gains = np.ones(len(strips))
     if conf.exposure_compensation and len(strips) > 1:
         gains = chain_gains(pair_gains)
     offsets, alignment = np.zeros((len(strips), 2)), {}
     if align:
         offsets, alignment = offsets_from_pairs(pairs, rows, info["px_per_m"], conf)
-    loaded = zip((rec["row0"] for rec in strips), ordered_map(read, strips), strict=True)
-    for (row0, rgba), g, (dr, dc) in zip(loaded, gains, offsets, strict=True):
-        row0 = int(round(row0 + dr))
-        if row0 < 0 or row0 + len(rgba) > height:
-            rgba = rgba[max(0, -row0) : height - row0]
-            row0 = max(row0, 0)
-        blender.add(row0, np.roll(rgba, int(round(dc)), axis=1), float(g))
+
+    def weighed(job: tuple) -> tuple[int, tuple]:
+        r, g, (dr, dc) = job
+        rgba = cache.take(r["name"])
+        rgba = make(r) if rgba is None else rgba
+        row0, rgba = placed(int(round(r["row0"] + dr)), rgba, height)
+        return row0, Blender.weigh(np.roll(rgba, int(round(dc)), axis=1), float(g))
+
+    for row0, strip in ordered_map(weighed, zip(strips, gains, offsets, strict=True)):
+        blender.add_weighted(row0, strip)
     pano, covered = blender.result(conf.min_weight)
     if conf.extent == "traversed" and strips:
         # Camera rows, moved with their strips by the alignment.

@@ -1,6 +1,6 @@
 """Unwrap + stitch as a run does them (issue 15: ≥ 50 frames/s on copper-15mm): the two
-stages' `main` on a finished videoscope-unwrap run's frames, model and fit, PNG reading
-and writing included (test_unwrap_throughput.py times the kernels alone). The `tiny`
+stages' `main` on a finished videoscope-unwrap run's frames, model and fit, frame reading
+and panorama writing included (test_unwrap_throughput.py times the kernels alone). The `tiny`
 run is the benchmarks' shared one (conftest.py); others are timed with
 BOREBENCH_UNWRAP_RUNS="RUN[,RUN…]" (e.g. a copper-15mm run). The stages write into a
 temporary folder; the run is left as it is."""
@@ -31,9 +31,7 @@ def unwrap_and_stitch(run: Path, out: Path) -> int:
         "fit": run / "fit.json",
     }
     unwrap.main(unwrap.confs["paper"], inputs, out)
-    stitch.main(
-        stitch.confs["weighted"], {"strips": out / "unwrap", "unwrap": out / "unwrap.json"}, out
-    )
+    stitch.main(stitch.confs["weighted"], {**inputs, "unwrap": out / "unwrap.json"}, out)
     return len(json.loads((out / "unwrap.json").read_text())["strips"])
 
 

@@ -12,7 +12,7 @@ import pytest
 
 from pipeline.pipe_model import PipeModel
 from pipeline.stitch import Blender
-from pipeline.unwrap import image_weight, strip_rows, unwrap_frame, unwrap_maps, with_weight
+from pipeline.strips import image_weight, strip_rows, unwrap_frame, unwrap_maps, with_weight
 
 R, PX, AHEAD, FRAMES = 0.0075, 10_000.0, 0.09, 40
 

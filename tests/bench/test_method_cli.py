@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 BOREBENCH = Path(sys.executable).with_name("borebench")
@@ -234,3 +235,32 @@ def test_a_run_and_its_outputs_as_files_get_the_same_scores(tiny_run, tmp_path):
                     assert m["params"].get(key) == own_params[m["name"]].get(key), key
         for heatmap in ("panorama_displacement.png", "geometry_heatmap.png"):
             assert (target.parent / heatmap).is_file()
+
+
+def test_stitch_makes_the_strips_unwrap_writes_and_caches_them_faithfully(tiny_run, tmp_path):
+    from formats.images import read_png
+    from pipeline import stitch, unwrap
+
+    out, _ = tiny_run
+    run = out / "run"
+    inputs = {
+        "images": run / "sfm" / "images",
+        "mask": run / "frames_mask.png",
+        "sparse": run / "sparse",
+        "fit": run / "fit.json",
+    }
+    unwrap.main(unwrap.confs["paper-strips"], inputs, tmp_path)
+    plan = json.loads((tmp_path / "unwrap.json").read_text())
+    assert plan["strip_images"] == "unwrap" and len(plan["strips"]) >= 10
+    make = stitch.read_strip_maker(plan, {**inputs, "unwrap": tmp_path / "unwrap.json"})
+    for rec in plan["strips"][::5]:
+        written = read_png(tmp_path / "unwrap" / rec["name"])
+        assert written.shape[0] == rec["row1"] - rec["row0"]
+        assert np.array_equal(written, make(rec))
+    # Strips kept from the measuring pass or made again: the same panorama, and the run's.
+    for name, cache_mb in (("kept", 1024.0), ("remade", 0.0)):
+        conf = stitch.confs["weighted"].model_copy(update={"cache_mb": cache_mb})
+        stitch.main(conf, {**inputs, "unwrap": tmp_path / "unwrap.json"}, tmp_path / name)
+    kept, remade = (read_png(tmp_path / n / "panorama.png") for n in ("kept", "remade"))
+    assert np.array_equal(kept, remade) and np.array_equal(kept, read_png(run / "panorama.png"))
+    assert not (run / "unwrap").exists()  # the method's own preset writes no strip images

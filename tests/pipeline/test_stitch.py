@@ -11,6 +11,7 @@ from pipeline.stitch import (
     chain_gains,
     confs,
     fit_drift,
+    gain_sample,
     integrate_drift,
     luminance,
     normalised_strip,
@@ -53,6 +54,27 @@ def test_pair_gain_measures_exposure_in_the_overlap():
     la, lb = (luminance(a), a[..., 3]), (luminance(b), b[..., 3])
     assert pair_gain((0, *la), (0, *lb)) == pytest.approx(2.0, rel=0.02)
     assert pair_gain((0, *la), (40, *lb)) == 1.0  # no overlap, no information
+
+
+def test_gain_from_the_grid_samples_matches_the_full_overlap():
+    # Two strips of a lit wall, overlapping at rows that do not fall on the sample grid,
+    # the second exposed 0.7 as much and lit unevenly: the sampled gain is the full one.
+    rng = np.random.default_rng(4)
+    wall = rng.uniform(0.05, 0.7, (400, 120)).astype(np.float32)
+    light = np.linspace(0.6, 1.0, 400, dtype=np.float32)[:, None]
+
+    def strip(row0, rows, gain):
+        lin = wall[row0 : row0 + rows] * light[row0 : row0 + rows] * gain
+        rgb = np.clip(lin ** (1 / 2.2) * 255, 0, 255).astype(np.uint8)
+        alpha = np.tile(np.linspace(30, 255, rows).astype(np.uint8)[:, None], (1, 120))
+        return np.dstack([np.repeat(rgb[..., None], 3, 2), alpha])
+
+    a, b = (13, strip(13, 250, 1.0)), (101, strip(101, 250, 0.7))
+    full = pair_gain(*[(r0, luminance(s), s[..., 3]) for r0, s in (a, b)])
+    sampled = pair_gain(gain_sample(*a), gain_sample(*b))
+    assert full == pytest.approx(1 / 0.7, rel=0.02)
+    assert sampled == pytest.approx(full, rel=0.005)
+    assert gain_sample(*a)[0] * 4 >= 13 and gain_sample(*b)[0] * 4 >= 101  # on the grid
 
 
 def test_chain_gains_keeps_flicker_but_removes_lighting_drift():
@@ -114,8 +136,7 @@ def test_scale_alignment_undoes_a_stretched_placement(wall_texture):
     conf = confs["weighted"].model_copy(
         update={"align_search_mm": 0.6, "align_window_mm": 0.0, "align_min_pairs": 10}
     )
-    strips = [(r0, luminance(rgba), rgba[..., 3]) for r0, rgba in loaded]
-    offsets, info = align_strips(strips, px_per_m=10_000.0, conf=conf)
+    offsets, info = align_strips(loaded, px_per_m=10_000.0, conf=conf)
     assert info["s_scale_correction"] == pytest.approx(-0.005, rel=0.2)
     rows = np.array([r0 for r0, _ in loaded], float)
     placed = rows + offsets[:, 0]

@@ -10,7 +10,7 @@ import pycolmap
 import pytest
 
 from pipeline.pipe_model import PipeModel
-from pipeline.unwrap import image_weight, strip_rows, unwrap_frame, unwrap_maps, with_weight
+from pipeline.strips import image_weight, strip_rows, unwrap_frame, unwrap_maps, with_weight
 
 R = 0.0075
 PX = 10_000.0  # 10 px/mm
