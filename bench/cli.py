@@ -465,6 +465,7 @@ def run(
     ),
     frames: Annotated[int | None, typer.Option(help="Render only the first N frames.")] = None,
     spp: Annotated[int | None, typer.Option(help="Samples per pixel.")] = None,
+    seed: Annotated[int | None, typer.Option(help="Seed of every random choice.")] = None,
     overwrite: Annotated[bool, typer.Option(help="Render the dataset again.")] = False,
     verbose: Annotated[bool, typer.Option("-v", "--verbose")] = False,
 ) -> None:
@@ -475,7 +476,7 @@ def run(
         from sim.render import render_dataset
         from sim.spec import load_spec_source
 
-        spec, source = load_spec_source(scene, frames=frames, spp=spp)
+        spec, source = load_spec_source(scene, frames=frames, spp=spp, seed=seed)
         dataset = out / "dataset"
         if overwrite or not (dataset / "metadata.json").is_file():
             check_budget(spec)

@@ -77,8 +77,10 @@ class Conf(StageConf):
     0.6 mm of hand shake; `join_window` 10) the pieces of 51 and 23 frames became one of
     103 of 107 and the panorama's coverage rose from 0.52 to 0.96, but the model bends at
     the weak link (ATE 8.0 mm against 1.0 mm on the one piece; that piece's own frames
-    2-3 mm off where they were 0.5-1 mm), so it is not on until it can tell such a join
-    from a good one.
+    2-3 mm off where they were 0.5-1 mm). join_max_bend tells such a join: each piece of
+    five frames or more must keep its shape in the joined model, its camera centres
+    within this share of their spread of where the best similarity puts them
+    (`piece_bends`); a join that bends a piece more is not kept.
     ba_global_ratio: the incremental mapper adjusts the whole model again each time it
     has grown by this factor in frames or points (COLMAP: 1.1).
     threads: threads of extraction, matching and mapping (-1: every core). With 1 and
@@ -109,6 +111,7 @@ class Conf(StageConf):
     join_window: int = Field(0, ge=0)
     join_max_ratio: float = Field(0.9, gt=0, le=1)
     join_min_inliers: int = Field(10, ge=3)
+    join_max_bend: float = Field(0.02, gt=0)
 
 
 confs = {"sequential-incremental": Conf()}
@@ -252,8 +255,54 @@ def join_pieces(conf: Conf, db: Path, images: Path, models: dict, work: Path):
         k: max((r.num_reg_images() for r in m.values()), default=0)
         for k, m in (("before", models), ("after", joined))
     }
-    record = {"pairs": len(pairs), "largest_before": size["before"], "largest_after": size["after"]}
-    return (joined if size["after"] > size["before"] else models), record
+    best = max(joined.values(), key=lambda r: r.num_reg_images(), default=None)
+    bends = (
+        []
+        if best is None
+        else piece_bends([centres_by_name(r) for r in models.values()], centres_by_name(best))
+    )
+    kept = size["after"] > size["before"] and all(b <= conf.join_max_bend for b in bends)
+    record = {
+        "pairs": len(pairs),
+        "largest_before": size["before"],
+        "largest_after": size["after"],
+        "piece_bends": bends,
+        "kept": kept,
+    }
+    if size["after"] > size["before"] and not kept:
+        log.warning("sfm: the join bends a piece by %.3g of its size; pieces kept", max(bends))
+    return (joined if kept else models), record
+
+
+def centres_by_name(rec: pycolmap.Reconstruction) -> dict[str, np.ndarray]:
+    """Camera centres of a model's registered frames, by frame name."""
+    return {rec.images[i].name: rec.images[i].projection_center() for i in rec.reg_image_ids()}
+
+
+def piece_bends(
+    pieces: list[dict[str, np.ndarray]], joined: dict[str, np.ndarray], min_frames: int = 5
+) -> list[float]:
+    """How much a join bent each piece (camera centres by name): the RMS distance of the
+    piece's centres, moved by the similarity that best puts them onto the same frames in
+    the joined model, from those, over their RMS spread there (0: the piece kept its
+    shape). Pieces with fewer than `min_frames` frames in both are left out; a piece
+    whose similarity cannot be estimated counts as bent (inf)."""
+    out = []
+    for piece in pieces:
+        names = [n for n in piece if n in joined]
+        if len(names) < min_frames:
+            continue
+        src = np.array([piece[n] for n in names])
+        dst = np.array([joined[n] for n in names])
+        sim = pycolmap.estimate_sim3d(src, dst)
+        spread = float(np.sqrt(((dst - dst.mean(0)) ** 2).sum(1).mean()))
+        if sim is None or spread <= 0:
+            out.append(float("inf"))
+            continue
+        m = sim.matrix()
+        moved = src @ m[:, :3].T + m[:, 3]
+        out.append(float(np.sqrt(((moved - dst) ** 2).sum(1).mean()) / spread))
+    return out
 
 
 def model_pieces(models, all_names: list[str]) -> list[dict]:

@@ -256,3 +256,29 @@ def test_join_pairs_span_each_gap_between_consecutive_pieces():
     near = set(range(9, 23))  # the last 3 of the first piece … the first 3 of the second
     assert set(pairs) == {(x, y) for x in near for y in near if x < y}
     assert join_pairs([list(range(10))], frames, 3) == []  # one piece: nothing to join
+
+
+def test_piece_bends_tell_a_rigidly_placed_piece_from_a_bent_one():
+    import numpy as np
+
+    from pipeline.sfm import piece_bends
+
+    # Two pieces along a slightly shaky straight path, each in its own frame and scale.
+    rng = np.random.default_rng(0)
+    path = np.c_[np.linspace(0, 1, 40), 0.01 * rng.standard_normal((40, 2))]
+    names = [f"{k:06d}.png" for k in range(40)]
+    c, s = np.cos(0.7), np.sin(0.7)
+    rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    piece_a = {n: 3.0 * rot @ p + 1 for n, p in zip(names[:25], path[:25], strict=True)}
+    piece_b = {n: 0.5 * p for n, p in zip(names[25:], path[25:], strict=True)}
+    joined = dict(zip(names, path, strict=True))
+    assert max(piece_bends([piece_a, piece_b], joined)) < 1e-9
+    # A join that bends the first piece by 20° halfway along its length.
+    bent = path.copy()
+    k = 12
+    c, s = np.cos(0.35), np.sin(0.35)
+    bent[k:] = (bent[k:] - bent[k]) @ np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]]) + bent[k]
+    bends = piece_bends([piece_a, piece_b], dict(zip(names, bent, strict=True)))
+    assert bends[0] > 0.02 and bends[1] < 1e-9
+    # A piece with too few frames in the joined model is left out.
+    assert piece_bends([piece_a], dict(list(joined.items())[:3])) == []
