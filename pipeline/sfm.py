@@ -55,6 +55,13 @@ class Conf(StageConf):
     at 0.75° with more registration trials (max_reg_trials, COLMAP: 3) it holds in one.
     first_octave: -1 (COLMAP's default) doubles the image first: 3x slower than 0, but on
     the copper preset 0 lost the small features that hold the reconstruction together.
+    extractor: "colmap" (pycolmap's SIFT) or "opencv": OpenCV's SIFT on the same
+    detection copies (doubled first octave too), written into COLMAP's database as
+    COLMAP writes its own (RootSIFT bytes; `opencv_sift`), matched and mapped alike;
+    opencv_contrast: its contrast threshold (OpenCV's default 0.04 is COLMAP's peak
+    threshold in value but found a third fewer features on copper frames). Per frame
+    OpenCV's is about 2.8 times faster on this machine; see docs/videoscope-unwrap.md
+    (Cost) for what it does to a whole run.
     fill_rounds / fill_max_frames: gap filling (see `main`).
     pairing: which frames are matched: those within `overlap` in video order, or every
     pair (`exhaustive`, for an unordered photo set such as a ring around an object);
@@ -101,6 +108,8 @@ class Conf(StageConf):
     tri_min_angle_deg: float = Field(0.75, gt=0)
     max_reg_trials: int = Field(6, ge=1)
     first_octave: int = Field(-1, ge=-1)
+    extractor: Literal["colmap", "opencv"] = "colmap"
+    opencv_contrast: float = Field(0.03, gt=0)
     denoise_sigma_px: float = Field(1.0, ge=0)
     contrast_clip: float = Field(2.0, ge=0)
     peak_threshold: float = Field(0.02 / 3, gt=0)  # COLMAP's
@@ -142,6 +151,9 @@ def _extract(conf: Conf, db: Path, images: Path, camera: pycolmap.Camera, names:
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = camera.model.name
     reader.camera_params = ",".join(f"{p:.10g}" for p in camera.params)
+    if conf.extractor == "opencv":
+        _extract_opencv(conf, db, images, reader, names)
+        return
     extraction = pycolmap.FeatureExtractionOptions()
     extraction.num_threads = held_to(conf.threads)
     extraction.sift.max_num_features = conf.max_features
@@ -155,6 +167,53 @@ def _extract(conf: Conf, db: Path, images: Path, camera: pycolmap.Camera, names:
         reader_options=reader,
         extraction_options=extraction,
     )
+
+
+def opencv_sift(grey: np.ndarray, max_features: int, contrast: float):
+    """OpenCV's SIFT (doubled first octave, as COLMAP's default) as COLMAP stores it:
+    keypoints (x, y, scale, orientation) with pixel centres at +0.5, and RootSIFT
+    descriptors (L1-normalised, square-rooted) as unsigned bytes (× 512), COLMAP's
+    L1_ROOT normalisation."""
+    import cv2
+
+    sift = cv2.SIFT_create(nfeatures=max_features, contrastThreshold=contrast)
+    kps, desc = sift.detectAndCompute(grey, None)
+    if desc is None or not len(kps):
+        return np.zeros((0, 4), np.float32), np.zeros((0, 128), np.uint8)
+    kp = np.array(
+        [(k.pt[0] + 0.5, k.pt[1] + 0.5, k.size / 2, np.deg2rad(k.angle)) for k in kps],
+        np.float32,
+    )
+    desc = desc / np.maximum(desc.sum(1, keepdims=True), 1e-12)
+    return kp, np.clip(np.round(np.sqrt(desc) * 512), 0, 255).astype(np.uint8)
+
+
+def _extract_opencv(conf: Conf, db: Path, images: Path, reader, names: list[str]) -> None:
+    """OpenCV's SIFT on every core, written into COLMAP's database (images imported
+    first, as COLMAP's own extraction does)."""
+    import cv2
+
+    pycolmap.Database.open(db).close()  # created, as import_images needs it
+    pycolmap.import_images(
+        db, images, pycolmap.CameraMode.SINGLE, image_names=names, options=reader
+    )
+    database = pycolmap.Database.open(db)
+    try:
+        todo = [
+            im for im in database.read_all_images() if not database.exists_keypoints(im.image_id)
+        ]
+
+        def detect(im):
+            grey = cv2.imread(str(images / im.name), cv2.IMREAD_GRAYSCALE)
+            return im.image_id, opencv_sift(grey, conf.max_features, conf.opencv_contrast)
+
+        for image_id, (kp, desc) in ordered_map(detect, todo, conf.threads):
+            database.write_keypoints(image_id, kp)
+            database.write_descriptors(
+                image_id, pycolmap.FeatureDescriptors(pycolmap.FeatureExtractorType.SIFT, desc)
+            )
+    finally:
+        database.close()
 
 
 def _match(conf: Conf, db: Path) -> None:

@@ -1,5 +1,6 @@
 """The SfM stage's detection copies (pipeline.sfm.detection_image): smoothed against
-noise, then given local contrast, and the frames themselves left alone."""
+noise, then given local contrast, and the frames themselves left alone; OpenCV's SIFT
+stored as COLMAP stores its own."""
 
 from __future__ import annotations
 
@@ -45,3 +46,22 @@ def test_the_colour_frame_keeps_its_shape_and_type():
     image = pale_noisy_wall()
     out = detection_image(image, 1.0, 2.0)
     assert out.shape == image.shape and out.dtype == np.uint8
+
+
+def test_opencv_sift_is_stored_as_colmap_stores_sift():
+    import cv2
+
+    from pipeline.sfm import opencv_sift
+
+    rng = np.random.default_rng(5)
+    wall = cv2.GaussianBlur(rng.uniform(0, 255, (240, 320)).astype(np.float32), (0, 0), 2.0)
+    grey = cv2.normalize(wall, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    kp, desc = opencv_sift(grey, 500, 0.03)
+    assert 50 < len(kp) <= 500 + 50 and kp.dtype == np.float32 and kp.shape[1] == 4
+    assert desc.dtype == np.uint8 and desc.shape == (len(kp), 128)
+    # RootSIFT: the bytes / 512 are the square roots of an L1-normalised descriptor.
+    assert np.allclose((desc.astype(float) / 512) ** 2 @ np.ones(128), 1.0, atol=0.02)
+    # COLMAP's pixel centres are at +0.5: a keypoint of OpenCV's at (x, y) is (x+.5, y+.5).
+    ref = cv2.SIFT_create(nfeatures=500, contrastThreshold=0.03).detect(grey, None)
+    assert np.allclose(kp[:, :2], np.array([k.pt for k in ref]) + 0.5)
+    assert opencv_sift(np.zeros((64, 64), np.uint8), 100, 0.03)[0].shape == (0, 4)
