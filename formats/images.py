@@ -44,6 +44,18 @@ def read_png(path: Path) -> np.ndarray:
     return arr
 
 
+_TO_RGBA = {1: cv2.COLOR_GRAY2RGBA, 3: cv2.COLOR_BGR2RGBA, 4: cv2.COLOR_BGRA2RGBA}
+
+
+def read_rgba(path: Path) -> np.ndarray:
+    """An 8-bit image file as RGBA (opaque where it has no alpha) in one conversion;
+    InputError when it is not one."""
+    arr = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if arr is None or arr.dtype != np.uint8:
+        raise InputError(f"{path}: not a readable 8-bit image")
+    return cv2.cvtColor(arr, _TO_RGBA[1 if arr.ndim == 2 else arr.shape[2]])
+
+
 def common_size(folder: Path, names: list[str], source: str) -> tuple[int, int]:
     """The one size (width, height) of the images `names` in `folder`; a missing image or
     images of different sizes are refused, naming them."""

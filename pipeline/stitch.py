@@ -33,7 +33,7 @@ from pydantic import Field
 from formats.errors import InputError
 from formats.files import read_json_object, write_json
 from formats.grid import SThetaGrid
-from formats.images import read_png, write_png
+from formats.images import read_png, read_rgba, write_png
 from formats.layout import RUN
 from formats.threads import ordered_map, pool_size
 
@@ -461,7 +461,7 @@ def read_strip_maker(plan: dict, inputs: dict[str, Path | None]):
     )
 
     def make(r: dict) -> np.ndarray:
-        image = read_png(inputs["images"] / r["name"])
+        image = read_rgba(inputs["images"] / r["name"])
         return maker.strip(image, poses[r["name"]], (r["row0"], r["row1"]))
 
     return make
@@ -501,7 +501,9 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
         rgba = cache.take(r["name"])
         rgba = make(r) if rgba is None else rgba
         row0, rgba = placed(int(round(r["row0"] + dr)), rgba, height)
-        return row0, Blender.weigh(np.roll(rgba, int(round(dc)), axis=1), float(g))
+        if round(dc):  # "pairs" only: "scale" moves strips along s alone
+            rgba = np.roll(rgba, int(round(dc)), axis=1)
+        return row0, Blender.weigh(rgba, float(g))
 
     for row0, strip in ordered_map(weighed, zip(strips, gains, offsets, strict=True)):
         blender.add_weighted(row0, strip)

@@ -151,7 +151,8 @@ class StripMaker:
         )
 
     def strip(self, image: np.ndarray, cam_from_world: np.ndarray, rows: tuple[int, int]):
-        """The RGBA strip of rows [i0, i1) from one frame (RGB) seen from its pose."""
+        """The RGBA strip of rows [i0, i1) from one frame (RGB, or RGBA whose alpha may
+        be overwritten) seen from its pose."""
         # The maps straight in OpenCV's pixel convention (unwrap_frame's shift, folded in).
         mx, my = unwrap_maps(
             self.model,
@@ -163,7 +164,10 @@ class StripMaker:
             self.grid_step,
             shift=-0.5,
         )
-        rgba = cv2.cvtColor(np.ascontiguousarray(image[..., :3]), cv2.COLOR_RGB2RGBA)
+        if image.shape[-1] == 4:
+            rgba = image
+        else:
+            rgba = cv2.cvtColor(np.ascontiguousarray(image[..., :3]), cv2.COLOR_RGB2RGBA)
         cv2.insertChannel(self.frame_weight, rgba, 3)
         strip = _remap(rgba, mx, my)
         return strip if self.tent_peak is None else with_tent(strip, self.tent_peak)

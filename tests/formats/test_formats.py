@@ -231,6 +231,22 @@ def test_png_round_trips_in_rgb_order(tmp_path, image):
     assert back.dtype == image.dtype and np.array_equal(back, image)
 
 
+def test_read_rgba_gives_any_8_bit_png_as_rgba(tmp_path):
+    rgb = np.arange(48, dtype=np.uint8).reshape(4, 4, 3)
+    grey = np.arange(16, dtype=np.uint8).reshape(4, 4)
+    rgba = np.arange(64, dtype=np.uint8).reshape(4, 4, 4)
+    for name, image in (("rgb", rgb), ("grey", grey), ("rgba", rgba)):
+        images.write_png(tmp_path / f"{name}.png", image)
+    assert np.array_equal(images.read_rgba(tmp_path / "rgba.png"), rgba)
+    back = images.read_rgba(tmp_path / "rgb.png")
+    assert np.array_equal(back[..., :3], rgb) and (back[..., 3] == 255).all()
+    back = images.read_rgba(tmp_path / "grey.png")
+    assert np.array_equal(back[..., 1], grey) and (back[..., 3] == 255).all()
+    images.write_png(tmp_path / "deep.png", (np.arange(16, dtype=np.uint16) * 4000).reshape(4, 4))
+    with pytest.raises(InputError, match="deep.png: not a readable 8-bit image"):
+        images.read_rgba(tmp_path / "deep.png")
+
+
 def test_an_unreadable_image_is_an_input_error(tmp_path):
     (tmp_path / "x.png").write_text("no")
     with pytest.raises(InputError, match="not a readable image"):
