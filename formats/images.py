@@ -14,7 +14,8 @@ _TO_BGR = {3: cv2.COLOR_RGB2BGR, 4: cv2.COLOR_RGBA2BGRA}
 _TO_RGB = {3: cv2.COLOR_BGR2RGB, 4: cv2.COLOR_BGRA2RGBA}
 # PNG's "up" filter for every row instead of libpng's per-row choice: on rendered and
 # decoded video frames (640 x 480) it encodes twice as fast, decodes 30 % faster and
-# is 9 % smaller. Older OpenCV builds have no such option and keep the choice.
+# is 5 % smaller (copper-15mm's frames: 75 MB against 79 MB). Older OpenCV builds have
+# no such option and keep the choice.
 _HAS_FILTER = hasattr(cv2, "IMWRITE_PNG_FILTER")
 _FILTER = (cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP) if _HAS_FILTER else ()
 

@@ -30,17 +30,14 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from formats.errors import InputError
 from formats.files import read_json_object, write_json
 from formats.grid import SThetaGrid
-from formats.images import read_png, read_rgba, write_png
+from formats.images import write_png
 from formats.layout import RUN
 from formats.threads import ordered_map, pool_size
 
-from .colmap_model import read_model, registered_images
-from .pipe_model import PipeModel
 from .stage import Produced, StageConf
-from .strips import StripMaker
+from .strip_source import strip_source
 
 log = logging.getLogger(__name__)
 
@@ -90,6 +87,7 @@ TO_LINEAR = ((np.arange(256, dtype=np.float32) / 255.0) ** SRGB_GAMMA).astype(np
 # Exposure gains are ratios of sums over the overlap: every 4th row and column tells
 # them as well as all (tested), at 1/16 of the cost.
 GAIN_STEP = 4
+NORMALISE_SIGMA_M = 2e-3  # the local-contrast window of the strips matched for `align`
 
 
 class Blender:
@@ -401,7 +399,7 @@ def scan_strips(
 def align_strips(loaded: list, px_per_m: float, conf: Conf) -> tuple[np.ndarray, dict]:
     """Shifts (rows, columns) of each strip, given as (row0, RGBA), that make
     neighbouring strips agree."""
-    sigma = 2e-3 * px_per_m
+    sigma = NORMALISE_SIGMA_M * px_per_m
     step = conf.align_col_step
     feats = (strip_features(row0, rgba, sigma, True, step) for row0, rgba in loaded)
     _, pairs, rows = scan_strips(feats, px_per_m, conf, align=True)
@@ -445,28 +443,6 @@ def placed(row0: int, rgba: np.ndarray, height: int) -> tuple[int, np.ndarray]:
     return row0, rgba
 
 
-def read_strip_maker(plan: dict, inputs: dict[str, Path | None]):
-    """The run's strip maker and a function making the planned strip of a record."""
-    rec = read_model(inputs["sparse"])
-    poses = {im.name: im.cam_from_world().matrix() for im in registered_images(rec)}
-    missing = [r["name"] for r in plan["strips"] if r["name"] not in poses]
-    if missing:
-        raise InputError(
-            f"{inputs['unwrap']}: strips: {missing[:3]} not registered in {inputs['sparse']}"
-        )
-    fit = read_json_object(inputs["fit"], "a fit.json written by the fit stage")
-    mask = read_png(inputs["mask"]) if inputs.get("mask") is not None else None
-    maker = StripMaker.from_plan(
-        plan, PipeModel.from_json(fit["centreline"]), next(iter(rec.cameras.values())), mask
-    )
-
-    def make(r: dict) -> np.ndarray:
-        image = read_rgba(inputs["images"] / r["name"])
-        return maker.strip(image, poses[r["name"]], (r["row0"], r["row1"]))
-
-    return make
-
-
 def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     out_dir = Path(out_dir)
     pano_path = out_dir / RUN.panorama
@@ -474,12 +450,12 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     strips = info["strips"]
     height = int(np.ceil(info["length_m"] * info["px_per_m"]))
     blender = Blender(height, info["width_px"])
-    make = read_strip_maker(info, inputs)
+    make = strip_source(info, inputs, inputs["unwrap"])
     # Two passes over the frames, so that memory holds a few strips, not all of them
     # (6.8 GB for the 1.83 m box-oil preset when it held all): gains and matches, then
     # blending with them. Strips are made a few ahead on every core.
     align = conf.align != "none" and len(strips) > 1
-    sigma = 2e-3 * info["px_per_m"]
+    sigma = NORMALISE_SIGMA_M * info["px_per_m"]
     cache = StripCache(conf.cache_mb * 2**20)
 
     def measured(r: dict) -> tuple:

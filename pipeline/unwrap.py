@@ -19,14 +19,15 @@ from typing import Literal
 from pydantic import Field
 
 from formats.files import read_json_object, write_json
-from formats.images import read_png, write_png
+from formats.images import write_png
 from formats.layout import RUN
 from formats.threads import ordered_map
 
 from .colmap_model import read_model, registered_images
 from .pipe_model import PipeModel
 from .stage import Produced, StageConf
-from .strips import StripMaker, strip_rows
+from .strip_source import strip_source
+from .strips import strip_rows
 
 log = logging.getLogger(__name__)
 
@@ -82,17 +83,10 @@ def plan_strips(conf: Conf, model: PipeModel, images: list) -> list[dict]:
 def write_strip_images(plan: dict, inputs: dict[str, Path | None], folder: Path) -> None:
     """Every planned strip as an RGBA PNG in `folder` (on every core: decoding, remapping
     and encoding release the GIL)."""
-    rec = read_model(inputs["sparse"])
-    mask = read_png(inputs["mask"]) if inputs.get("mask") is not None else None
-    model = PipeModel.from_json(read_json_object(inputs["fit"], "fit.json")["centreline"])
-    maker = StripMaker.from_plan(plan, model, next(iter(rec.cameras.values())), mask)
-    poses = {im.name: im.cam_from_world().matrix() for im in registered_images(rec)}
+    make = strip_source(plan, inputs, folder.parent / OUTPUTS[0])
 
     def one(rec: dict) -> None:
-        image = read_png(inputs["images"] / rec["name"])
-        write_png(
-            folder / rec["name"], maker.strip(image, poses[rec["name"]], (rec["row0"], rec["row1"]))
-        )
+        write_png(folder / rec["name"], make(rec))
 
     for _ in ordered_map(one, plan["strips"]):
         pass

@@ -240,6 +240,7 @@ def test_a_run_and_its_outputs_as_files_get_the_same_scores(tiny_run, tmp_path):
 def test_stitch_makes_the_strips_unwrap_writes_and_caches_them_faithfully(tiny_run, tmp_path):
     from formats.images import read_png
     from pipeline import stitch, unwrap
+    from pipeline.strip_source import strip_source
 
     out, _ = tiny_run
     run = out / "run"
@@ -252,7 +253,7 @@ def test_stitch_makes_the_strips_unwrap_writes_and_caches_them_faithfully(tiny_r
     unwrap.main(unwrap.confs["paper-strips"], inputs, tmp_path)
     plan = json.loads((tmp_path / "unwrap.json").read_text())
     assert plan["strip_images"] == "unwrap" and len(plan["strips"]) >= 10
-    make = stitch.read_strip_maker(plan, {**inputs, "unwrap": tmp_path / "unwrap.json"})
+    make = strip_source(plan, inputs, tmp_path / "unwrap.json")
     for rec in plan["strips"][::5]:
         written = read_png(tmp_path / "unwrap" / rec["name"])
         assert written.shape[0] == rec["row1"] - rec["row0"]
