@@ -1,4 +1,10 @@
-"""observed/video.mp4: H.264 (yuv420p) through PyAV; OpenCV's writer has no H.264 here."""
+"""observed/video.mp4: H.264 (yuv420p) through PyAV; OpenCV's writer has no H.264 here.
+
+Decoding turns 4:2:0 frames into RGB with the chroma interpolated (bilinear, centre-sited
+as the encoder's 2×2 averaging left it), not replicated over 2×2 pixels as swscale's
+unscaled converter does: a colour edge (a red laser stripe, a stripe's end at a hole)
+would otherwise land on the chroma grid, a pixel either way.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +12,7 @@ from collections.abc import Container, Iterator
 from fractions import Fraction
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from .errors import InputError
@@ -60,9 +67,43 @@ def read_frames(
                     continue
                 count += 1
                 t = float(frame.time) if frame.time is not None else None
-                yield index, t, frame.to_ndarray(format="rgb24")
+                yield index, t, frame_rgb(frame)
         except av.error.FFmpegError as exc:
             raise InputError(f"{path}: corrupt video after {count} frames ({exc})") from None
+
+
+# BT.601 (swscale's default, which the simulator's encoder used) from Y'CbCr to R'G'B',
+# for video range (Y 16-235, C 16-240) and full range ("yuvj", JPEG).
+_Y, _CR_R, _CB_G, _CR_G, _CB_B = 255 / 219, 1.596027, -0.391762, -0.812968, 2.017232
+_YUV_TO_RGB = {
+    False: np.array(
+        [[_Y, 0.0, _CR_R], [_Y, _CB_G, _CR_G], [_Y, _CB_B, 0.0]], np.float64
+    ),  # video range
+    True: np.array([[1.0, 0.0, 1.402], [1.0, -0.344136, -0.714136], [1.0, 1.772, 0.0]]),
+}
+
+
+def yuv420_to_rgb(y: np.ndarray, u: np.ndarray, v: np.ndarray, full_range: bool) -> np.ndarray:
+    """RGB uint8 (H, W, 3) from 8-bit 4:2:0 planes, chroma upsampled bilinearly with
+    centre siting (OpenCV's resize convention) before the BT.601 matrix."""
+    h, w = y.shape
+    up = [cv2.resize(c, (w, h), interpolation=cv2.INTER_LINEAR) for c in (u, v)]
+    m = _YUV_TO_RGB[full_range]
+    offset = -m @ np.array([0.0 if full_range else 16.0, 128.0, 128.0])
+    return cv2.transform(cv2.merge([y, *up]), np.hstack([m, offset[:, None]]))
+
+
+def frame_rgb(frame) -> np.ndarray:
+    """A decoded PyAV frame as RGB uint8 (H, W, 3); 4:2:0 with interpolated chroma."""
+    name = frame.format.name
+    if name not in ("yuv420p", "yuvj420p"):
+        return frame.to_ndarray(format="rgb24")
+    planes = [
+        np.frombuffer(p, np.uint8).reshape(p.height, p.line_size)[:, : p.width]
+        for p in frame.planes
+    ]
+    full = name == "yuvj420p" or getattr(frame, "color_range", 0) == 2
+    return yuv420_to_rgb(*planes, full_range=full)
 
 
 def count_frames(path: Path) -> int:

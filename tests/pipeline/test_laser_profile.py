@@ -417,26 +417,34 @@ def test_gap_edges_widen_over_fading_lines():
     assert np.array_equal(trim_gap_edges(np.full(5, 1.0), np.zeros(5), np.ones(5)), np.ones(5))
 
 
-def test_smoothed_centres_take_out_the_video_chroma_bias(tmp_path):
-    """A stripe through real H.264 (4:2:0: the red contrast at half resolution): centred
-    on the smoothed contrast, its error's tail is far smaller than on the sharp one."""
+def test_interpolated_chroma_and_smoothed_centres_take_out_the_video_chroma_bias(tmp_path):
+    """A stripe through real H.264 (4:2:0: the red contrast at half resolution): decoded
+    with the chroma interpolated (formats.video) its centres err far less than with the
+    chroma replicated over 2×2 pixels (swscale's unscaled RGB), and centred on the
+    smoothed contrast the error's tail is smaller still."""
+    import av
+
     from formats.video import read_frames, write_video
 
     radius_at = circle_radius((323.3, 237.9), 130.0)
     image = stripe_image(np.random.default_rng(3), radius_at, sigma=0.8)
     write_video(tmp_path / "v.mp4", iter([image, image]), 15.0)
     decoded = [im for _, _, im in read_frames(tmp_path / "v.mp4")][-1]
+    with av.open(str(tmp_path / "v.mp4")) as video:
+        replicated = [f.to_ndarray(format="rgb24") for f in video.decode(video=0)][-1]
     scan = radial_scan(
         W, H, np.array([320.0, 240.0]), 1440, 0.5, band=np.tile([110.0, 150.0], (1440, 1))
     )
-    err = {}
-    for blur in (0.0, RingConf().blur_px):
-        r = extract_ring(decoded, scan, replace(RingConf(), blur_px=blur))
+
+    def errors(frame, blur):
+        r = extract_ring(frame, scan, replace(RingConf(), blur_px=blur))
         assert np.isfinite(r).mean() > 0.99
-        err[blur] = np.abs(r - radius_at(scan.phi))[np.isfinite(r)]
-    sharp, smooth = err[0.0], err[RingConf().blur_px]
+        return np.abs(r - radius_at(scan.phi))[np.isfinite(r)]
+
+    sharp, smooth = errors(decoded, 0.0), errors(decoded, RingConf().blur_px)
+    assert np.median(sharp) < 0.7 * np.median(errors(replicated, 0.0))
     assert np.percentile(smooth, 95) < 0.9 * np.percentile(sharp, 95)
-    assert np.median(smooth) < 0.8 * np.median(sharp) and np.median(smooth) < 0.04
+    assert np.median(smooth) < 0.04
 
 
 def test_smoothing_does_not_move_a_lopsided_stripe():
