@@ -32,6 +32,7 @@ from .laser import laser_geometry
 from .scene import SceneModel
 from .seeding import stream
 from .spec import NominalError, Spec
+from .wall import atlas_albedo
 
 # --------------------------------------------------------------------------- observed
 
@@ -163,7 +164,7 @@ def write_truth_static(root: Path, model: SceneModel, times: np.ndarray, poses: 
     for s in model.surface("water"):
         write_mesh_ply(truth / DATASET.water, s.mesh.vertices, s.mesh.faces, s.mesh.normals)
     wall = model.surface("wall")[0]
-    write_png(truth / DATASET.atlas, to_uint8(wall.maps.albedo), compression=6)
+    write_png(truth / DATASET.atlas, to_uint8(atlas_albedo(wall.maps)), compression=6)
     write_json(
         truth / DATASET.atlas_grid,
         model.grid.to_json(encoding="sRGB", content="wall albedo (base colour)"),

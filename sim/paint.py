@@ -144,18 +144,18 @@ def _opening(
     dist: Callable[[Array, Array], Array],
     angle: float = 0.0,
 ) -> None:
-    """A hole through the wall: black albedo (darkness beyond), not metal, fully rough."""
+    """A hole through the wall: its coverage of each texel (`WallMaps.opening`), which the
+    truth atlas shows black; the rendered wall keeps its material up to the outline,
+    where the mesh is cut, and on the opening's bore."""
     f0 = perimeter_fraction(spec.pipe, d.s, d.theta)
     p = Patch.around(grid, d.s, f0, half_s + 2 * grid_texel(grid), half_a + 2 * grid_texel(grid))
     if p is None:
         return
     u, v = _local(p, d.s, f0, angle)
     alpha = np.clip(-dist(u, v) / p.texel + 0.5, 0.0, 1.0).astype(np.float32)
-    e = _Edit(maps, p)
-    e.albedo *= (1.0 - alpha)[..., None]
-    e.metallic *= 1.0 - alpha
-    e.roughness += (1.0 - e.roughness) * alpha
-    e.commit()
+    if maps.opening is None:
+        maps.opening = np.zeros(maps.metallic.shape, np.float32)
+    p.put(maps.opening, np.maximum(p.get(maps.opening), alpha))
 
 
 def _pit(maps: WallMaps, grid: AtlasGrid, spec: Spec, d: Pit, seed: int) -> None:

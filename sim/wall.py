@@ -35,6 +35,18 @@ class WallMaps:
     metallic: Array  # (H, W) float32 in [0, 1]
     height: Array  # (H, W) float32, m, fine relief (bump map); + = toward the pipe centre
     displacement: Array  # (H, W) float32, m, coarse geometry; + = toward the centre
+    # (H, W) float32 in [0, 1]: how much of each texel a hole or slot takes (None: none).
+    # Only the truth atlas is darkened by it: the mesh already carries the opening, and a
+    # black texel beside the outline, filtered by the renderer, would shade the wall next
+    # to the edge (stainless-80mm's rims showed the laser stripe fading a line or two early).
+    opening: Array | None = None
+
+
+def atlas_albedo(maps: WallMaps) -> Array:
+    """The wall's albedo as the truth atlas records it: black where it is cut away."""
+    if maps.opening is None:
+        return maps.albedo
+    return maps.albedo * (1.0 - maps.opening)[..., None]
 
 
 def _joints(p: Patch, surf: Surface, spacing: float) -> None:

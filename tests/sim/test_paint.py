@@ -11,7 +11,7 @@ import pytest
 from sim.atlas import AtlasGrid, box_fraction_of_theta
 from sim.paint import paint_features, section_size_at
 from sim.spec import Spec, parse_spec
-from sim.wall import WallMaps
+from sim.wall import WallMaps, atlas_albedo
 
 PX_PER_MM = 2
 DIAMETER = 0.1
@@ -76,16 +76,22 @@ def distance_map(grid: AtlasGrid, s0: float, theta0: float) -> np.ndarray:
 TEXEL = 1 / (PX_PER_MM * 1000)
 
 
-def test_a_hole_is_black_inside_and_leaves_the_outside_untouched():
+def test_a_hole_is_black_in_the_atlas_and_leaves_the_rendered_material_alone():
     spec = make_spec(
         defects=[{"type": "hole", "s": "100 mm", "theta": "90 deg", "diameter": "20 mm"}]
     )
-    maps, grid = painted(spec)
+    maps, grid = painted(spec, metallic=1.0)
     r = distance_map(grid, 0.1, math.pi / 2)
     inside, outside = r < 0.01 - TEXEL, r > 0.01 + TEXEL
-    assert np.all(maps.albedo[inside] == 0)
-    assert np.all(maps.albedo[outside] == 0.5)
-    assert np.all(maps.metallic[inside] == 0)
+    atlas = atlas_albedo(maps)
+    assert np.all(atlas[inside] == 0)
+    assert np.all(atlas[outside] == 0.5)
+    edge = ~inside & ~outside
+    assert np.all((atlas[edge] >= 0) & (atlas[edge] <= 0.5)) and np.any(atlas[edge] % 0.5 != 0)
+    # The mesh carries the opening; the maps the renderer filters keep the wall's
+    # material up to the outline, so no dark texel shades the wall beside the rim.
+    assert np.all(maps.albedo == 0.5) and np.all(maps.metallic == 1.0)
+    assert np.all(maps.roughness == 0.5)
     assert not np.any(maps.displacement)
 
 
@@ -96,10 +102,10 @@ def test_a_slot_is_a_rotated_stadium():
     s = grid.row_s()
 
     def lum(maps: WallMaps, ds: float, da: float) -> float:
-        """Mean albedo at Δs along and Δarc around from the slot's centre."""
+        """Mean atlas albedo at Δs along and Δarc around from the slot's centre."""
         i = int(np.argmin(np.abs(s - (0.1 + ds))))
         j = round((math.pi + da / (DIAMETER / 2)) / (2 * math.pi) * grid.width_px - 0.5)
-        return float(maps.albedo[i, j].mean())
+        return float(atlas_albedo(maps)[i, j].mean())
 
     assert lum(along, 0.015, 0) == 0 and lum(along, 0, 0.015) == 0.5
     assert lum(around, 0, 0.015) == 0 and lum(around, 0.015, 0) == 0.5
@@ -256,12 +262,13 @@ def test_a_feature_across_the_seam_wraps_around():
         defects=[{"type": "hole", "s": "100 mm", "theta": "1 deg", "diameter": "20 mm"}]
     )
     maps, grid = painted(spec)
+    atlas = atlas_albedo(maps)
     i = int(np.argmin(np.abs(grid.row_s() - 0.1)))
-    row = maps.albedo[i].mean(axis=1)
+    row = atlas[i].mean(axis=1)
     assert row[0] == 0 and row[-1] == 0
     assert row[grid.width_px // 2] == 0.5
     r = distance_map(grid, 0.1, math.radians(1))
-    assert np.all(maps.albedo[r < 0.01 - TEXEL] == 0)
+    assert np.all(atlas[r < 0.01 - TEXEL] == 0)
 
 
 def test_box_sections_place_features_by_the_ray_from_the_centre():
@@ -281,7 +288,7 @@ def test_box_sections_place_features_by_the_ray_from_the_centre():
     f0 = float(box_fraction_of_theta(math.radians(60), 0.12, 0.06))
     i = int(np.argmin(np.abs(grid.row_s() - 0.1)))
     j = int(f0 * w)
-    assert maps.albedo[i, j].max() == 0
+    assert atlas_albedo(maps)[i, j].max() == 0
     assert section_size_at(spec.pipe, 0.5) == pytest.approx((0.12, 0.06))
 
 
@@ -305,11 +312,11 @@ def test_features_outside_the_grid_are_skipped_and_straddling_ones_clipped():
     far = {"type": "hole", "s": "800 mm", "theta": "90 deg", "diameter": "20 mm"}
     edge = {"type": "hole", "s": "303 mm", "theta": "90 deg", "diameter": "20 mm"}
     maps, grid = painted(make_spec(defects=[far]))
-    assert np.all(maps.albedo == 0.5)
+    assert np.all(atlas_albedo(maps) == 0.5)
     maps, grid = painted(make_spec(defects=[edge]))
     j = round(0.25 * grid.width_px - 0.5)
-    assert maps.albedo[-1, j].max() == 0
-    assert np.all(maps.albedo[:-20] == 0.5)
+    assert atlas_albedo(maps)[-1, j].max() == 0
+    assert np.all(atlas_albedo(maps)[:-20] == 0.5)
 
 
 def test_painting_is_deterministic_and_seeded():
