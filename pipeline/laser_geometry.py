@@ -282,7 +282,7 @@ class RingConf:
     0: none), keeping the sharp centres' median offset over ±bias_lines (on oval-150mm's
     obliquely seen stripe smoothing alone moved the centres 0.35 px inward); edge_ratio:
     a gap (hole, slot) is widened over the lines next to it whose stripe is below
-    edge_ratio × its usual height (`trim_gap_edges`; 0: none).
+    edge_ratio × its height just beyond, on that side (`trim_gap_edges`; 0: none).
     """
 
     weights: tuple[float, float, float] = (1.0, -0.5, -0.5)
@@ -298,7 +298,7 @@ class RingConf:
     vote_lines: int = 90
     blur_px: float = 1.5
     bias_lines: int = 15
-    edge_ratio: float = 0.2
+    edge_ratio: float = 0.3
 
 
 def contrast_image(image: np.ndarray, weights: tuple[float, float, float]) -> np.ndarray:
@@ -447,7 +447,7 @@ def extract_ring(image: np.ndarray, scan: RadialScan, conf: RingConf = RingConf(
     smooth = circular_running_median(radius, conf.neighbours)
     radius = np.where(np.abs(radius - smooth) <= conf.gate_px, radius, np.nan)
     if conf.edge_ratio > 0:
-        radius = trim_gap_edges(radius, height, conf.edge_ratio * level)
+        radius = trim_gap_edges(radius, height, conf.edge_ratio)
     if conf.blur_px > 0:
         radius = smooth_centres(contrast, scan, nearest, radius, conf)
     return circular_close_mean(radius, conf.smooth_lines, conf.smooth_px)
@@ -482,23 +482,40 @@ def smooth_centres(
     return np.where(gap, np.nan, out)
 
 
-def trim_gap_edges(radius: np.ndarray, height: np.ndarray, floor: np.ndarray) -> np.ndarray:
+def trim_gap_edges(
+    radius: np.ndarray, height: np.ndarray, ratio: float, near: int = 6, far: int = 18
+) -> np.ndarray:
     """Widen every gap of `radius` (NaN runs, wrapping) over the neighbouring lines whose
-    stripe is lower than `floor` (K,): a line that grazes a hole's edge still sees part of
-    the stripe's blurred footprint, so without this a hole measures a line or two short
-    at each edge; extract_ring's floor is edge_ratio (0.2) × the stripe's usual height,
-    chosen on stainless-80mm (without: the 12 mm hole 0.2–0.3 mm short; at 0.5 every
-    defect 0.4–3 mm long)."""
+    stripe is lower than `ratio` × its height just beyond that side of the gap (the
+    median `height` of the found lines `near`…`far` lines out): the stripe fades into a
+    hole over a few lines (the lens, the pixel filter and the video's half-resolution
+    chroma blur its end), and a line that grazes the edge still sees part of it.
+
+    The reference is each side's own: the stripe's height changes along the ring (the
+    wall's texture, the LEDs), and against the ring's median the threshold crossing
+    moved with it. On stainless-80mm's eight holes and slots the crossing of 0.3 × the
+    local height lies +0.01 lines (σ 0.8) from the true rim, against 0.2 × the ring's
+    median +0.10 (σ 23, with runs lost into neighbouring gaps) and 0.5 × local −1.3."""
     gap = ~np.isfinite(radius)
-    if not gap.any() or gap.all():
+    n = len(radius)
+    if not gap.any() or gap.all() or ratio <= 0:
         return radius
-    faint = np.isfinite(height) & (height < floor)
-    grown = gap.copy()
-    while True:
-        more = (np.roll(grown, 1) | np.roll(grown, -1)) & faint & ~grown
-        if not more.any():
-            return np.where(grown, np.nan, radius)
-        grown |= more
+    h = np.where(gap, np.nan, height)
+    out = gap.copy()
+    start = np.flatnonzero(gap & ~np.roll(gap, 1))  # first line of each run
+    end = np.flatnonzero(gap & ~np.roll(gap, -1))  # last line of each run
+    for a, b in zip(start, np.roll(end, -1) if end[0] < start[0] else end, strict=True):
+        for edge, step in ((a, -1), (b, 1)):
+            beyond = h[(edge + step * np.arange(near, far)) % n]
+            beyond = beyond[np.isfinite(beyond)]
+            if len(beyond) == 0:
+                continue
+            floor = ratio * float(np.median(beyond))
+            i = (edge + step) % n
+            while not out[i] and np.isfinite(h[i]) and h[i] < floor:
+                out[i] = True
+                i = (i + step) % n
+    return np.where(out, np.nan, radius)
 
 
 def circular_windows(values: np.ndarray, half: int) -> np.ndarray:

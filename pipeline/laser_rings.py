@@ -63,7 +63,7 @@ class Conf(StageConf):
     vote_lines: int = Field(90, ge=1)
     blur_px: float = Field(1.5, ge=0)
     bias_lines: int = Field(15, ge=1)
-    edge_ratio: float = Field(0.2, ge=0, lt=1)
+    edge_ratio: float = Field(0.3, ge=0, lt=1)
     threads: int = Field(2, ge=1)
 
     def ring(self) -> RingConf:

@@ -405,16 +405,30 @@ def test_arc_extents_about_the_ring_centre():
 
 
 def test_gap_edges_widen_over_fading_lines():
-    """A gap grows over the neighbouring lines whose stripe is below the floor, only
-    those joined to it; a faint line elsewhere stays."""
+    """A gap grows over the neighbouring lines whose stripe is below the ratio of its
+    height just beyond that side, only those joined to it; a faint line elsewhere stays."""
     radius = np.full(60, 100.0)
     radius[20:30] = np.nan
     height = np.full(60, 80.0)
     height[[17, 18, 19, 30, 45]] = [50.0, 10.0, 5.0, 12.0, 3.0]
-    out = trim_gap_edges(radius, height, np.full(60, 16.0))
+    out = trim_gap_edges(radius, height, 0.2)
     assert np.flatnonzero(np.isnan(out)).tolist() == list(range(18, 31))
     assert np.isfinite(out[45]) and np.isfinite(out[17])
-    assert np.array_equal(trim_gap_edges(np.full(5, 1.0), np.zeros(5), np.ones(5)), np.ones(5))
+    assert np.array_equal(trim_gap_edges(np.full(5, 1.0), np.zeros(5), 0.2), np.ones(5))
+    # Each side against its own stripe: dim (40) on the left, bright (120) on the right.
+    # On the left a line of 11 is below 0.3 × 40 = 12 and goes, the 14 beyond it stays;
+    # on the right a line of 30 is below 0.3 × 120 = 36 and goes.
+    height = np.where(np.arange(60) < 25, 40.0, 120.0)
+    height[[18, 19, 30, 31]] = [14.0, 11.0, 30.0, 50.0]
+    out = trim_gap_edges(radius, height, 0.3)
+    assert np.flatnonzero(np.isnan(out)).tolist() == list(range(19, 31))
+    # A gap across the wrap of the circle.
+    radius = np.full(60, 100.0)
+    radius[[58, 59, 0, 1]] = np.nan
+    height = np.full(60, 80.0)
+    height[[2, 57]] = 5.0
+    out = trim_gap_edges(radius, height, 0.3)
+    assert np.flatnonzero(np.isnan(out)).tolist() == [0, 1, 2, 57, 58, 59]
 
 
 def test_interpolated_chroma_and_smoothed_centres_take_out_the_video_chroma_bias(tmp_path):
