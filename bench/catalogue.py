@@ -392,8 +392,9 @@ METRICS: tuple[MetricInfo, ...] = (
         "lower",
         "Largest error of a found hole's or slot's size around the wall: per defect, the "
         "median |arc of missing stripe − the true outline's extent around at that ring's s| "
-        "over the rings crossing where the outline is ≥ 80 % of its widest (a ring across a "
-        "45° slot sees width / sin 45°, not its whole span).",
+        "over the rings crossing where that extent changes by at most 1.5 per unit of s (a "
+        "circle's chord at 80 % of its diameter; a slot around keeps clear of its round "
+        "ends); a ring across a 45° slot sees width / sin 45°, not its whole span.",
     ),
     _m(
         "profile.calibration_baseline_error",

@@ -143,7 +143,7 @@ def match_defects(
     found_extent: np.ndarray,
     perimeter: float,
     margin: float,
-    central: float = 0.8,
+    max_slope: float = 1.5,
 ) -> list[dict]:
     """Each expected defect ({"type", "s", "u", "along", "around"} and its size fields:
     diameter, or length, width, orientation; m) with the found runs whose centre lies in
@@ -151,8 +151,12 @@ def match_defects(
     rings saw it. Each run is compared with the true outline's extent around at its own
     s (`chord_around`: a ring crossing a 45° slot sees width / sin 45°, not the slot's
     whole span around); the size error is the median |measured − true| over the rings
-    crossing where the outline is at least `central` × its widest (off there, a ring's
-    true extent changes fast with its s), all crossing rings where none did."""
+    crossing where that extent changes by at most `max_slope` per unit of s, all
+    crossing rings where none did. Where it changes fast, a ring's extent depends on
+    where across the stripe's width (0.3 mm on stainless-80mm) the light is lost, not on
+    the defect's size: 1.5 is a circle's chord at 80 % of its diameter, so for holes this
+    is the rings whose chord is at least 80 % of the diameter; a slot around the pipe
+    keeps the rings clear of its round ends."""
     out = []
     for d in expected:
         du = np.abs((found_u - d["u"] + perimeter / 2) % perimeter - perimeter / 2)
@@ -161,10 +165,11 @@ def match_defects(
         )
         row = {**d, "found": bool(hit.any()), "runs": int(hit.sum())}
         if hit.any():
-            true = chord_around(d["type"], d, found_s[hit] - d["s"])
-            widest = chord_around(d["type"], d, np.linspace(-d["along"], d["along"], 801)).max()
-            mid = true >= central * widest
-            use = mid if mid.any() else np.ones(len(true), bool)
+            x = found_s[hit] - d["s"]
+            true = chord_around(d["type"], d, x)
+            use = extent_slope(d, x) <= max_slope
+            if not use.any():
+                use = np.ones(len(true), bool)
             err = found_extent[hit][use] - true[use]
             row["measured_around"] = float(found_extent[hit].max())
             row["size_error"] = float(np.median(np.abs(err)))
@@ -173,3 +178,13 @@ def match_defects(
             row["measured_along"] = float(np.ptp(found_s[hit]))
         out.append(row)
     return out
+
+
+def extent_slope(defect: dict, x: np.ndarray, step: float = 1e-5) -> np.ndarray:
+    """|d extent around / d s| of a defect's outline at offsets x (m) along s; inf where
+    a ring there misses it."""
+    lo = chord_around(defect["type"], defect, x - step)
+    hi = chord_around(defect["type"], defect, x + step)
+    mid = chord_around(defect["type"], defect, x)
+    slope = np.abs(hi - lo) / (2 * step)
+    return np.where((mid > 0) & (lo > 0) & (hi > 0), slope, np.inf)

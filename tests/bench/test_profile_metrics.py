@@ -207,12 +207,32 @@ def test_footprints_and_matching_of_holes_and_slots():
     rows = match_defects(expected, s, u, extent, perimeter, margin=0.0005)
     assert [r["found"] for r in rows] == [True, True, False]
     assert rows[0]["runs"] == len(rings)
-    # Each ring against the hole's chord at its own s, the central ones (chord ≥ 80 %).
+    # Each ring against the hole's chord at its own s, the central ones (chord ≥ 80 %:
+    # where the chord changes by at most 1.5 per unit of s).
     assert rows[0]["size_error"] == pytest.approx(1e-4)
     assert rows[0]["size_error_signed"] == pytest.approx(1e-4)
     assert rows[0]["rings_compared"] == int(np.sum(chords >= 0.8 * 0.003))
     assert rows[1]["measured_around"] == pytest.approx(0.0021)
     assert rows[1]["size_error"] == pytest.approx(1e-4)
+
+
+def test_slot_sizes_are_compared_clear_of_its_round_ends():
+    """A slot around the pipe: the rings near its round ends, where the true extent
+    changes faster than a circle's chord at 80 % of its diameter, are not compared (a
+    stripe's width there decides the extent); the others are, each at its own s."""
+    from bench.metrics.profile import chord_around, extent_slope, match_defects
+
+    slot = {"type": "slot", "length": 0.03, "width": 0.004, "orientation": np.pi / 2}
+    rings = np.arange(-1.75, 1.8, 0.5) * 1e-3
+    true = chord_around("slot", slot, rings)
+    steep = extent_slope(slot, rings) > 1.5
+    assert steep.tolist() == [True, True, False, False, False, False, True, True]
+    extent = np.where(steep, true - 5e-4, true + 1e-4)
+    expected = [{**slot, "s": 0.25, "u": 0.02, "along": 0.004, "around": 0.03}]
+    (row,) = match_defects(expected, 0.25 + rings, np.full(8, 0.02), extent, 0.25, 0.0005)
+    assert row["rings_compared"] == 4
+    assert row["size_error"] == pytest.approx(1e-4)
+    assert np.isinf(extent_slope(slot, np.array([0.003])))[0]  # a ring past it
 
 
 def test_outline_chords_of_holes_and_slots():
