@@ -72,15 +72,12 @@ def read_frames(
             raise InputError(f"{path}: corrupt video after {count} frames ({exc})") from None
 
 
-# BT.601 (swscale's default, which the simulator's encoder used) from Y'CbCr to R'G'B',
-# for video range (Y 16-235, C 16-240) and full range ("yuvj", JPEG).
-_Y, _CR_R, _CB_G, _CR_G, _CB_B = 255 / 219, 1.596027, -0.391762, -0.812968, 2.017232
-_YUV_TO_RGB = {
-    False: np.array(
-        [[_Y, 0.0, _CR_R], [_Y, _CB_G, _CR_G], [_Y, _CB_B, 0.0]], np.float64
-    ),  # video range
-    True: np.array([[1.0, 0.0, 1.402], [1.0, -0.344136, -0.714136], [1.0, 1.772, 0.0]]),
-}
+# BT.601 (swscale's default, which the simulator's encoder used) from Y'CbCr to R'G'B':
+# rows R, G, B of (Y, Cb, Cr); video range (Y 16-235, C 16-240) and full range ("yuvj").
+_VIDEO_RANGE = np.array(
+    [[255 / 219, 0.0, 1.596027], [255 / 219, -0.391762, -0.812968], [255 / 219, 2.017232, 0.0]]
+)
+_FULL_RANGE = np.array([[1.0, 0.0, 1.402], [1.0, -0.344136, -0.714136], [1.0, 1.772, 0.0]])
 
 
 def yuv420_to_rgb(y: np.ndarray, u: np.ndarray, v: np.ndarray, full_range: bool) -> np.ndarray:
@@ -88,7 +85,7 @@ def yuv420_to_rgb(y: np.ndarray, u: np.ndarray, v: np.ndarray, full_range: bool)
     centre siting (OpenCV's resize convention) before the BT.601 matrix."""
     h, w = y.shape
     up = [cv2.resize(c, (w, h), interpolation=cv2.INTER_LINEAR) for c in (u, v)]
-    m = _YUV_TO_RGB[full_range]
+    m = _FULL_RANGE if full_range else _VIDEO_RANGE
     offset = -m @ np.array([0.0 if full_range else 16.0, 128.0, 128.0])
     return cv2.transform(cv2.merge([y, *up]), np.hstack([m, offset[:, None]]))
 
