@@ -161,8 +161,17 @@ def test_check_real_on_tiny_exported_as_images_and_tum(tiny_dataset, tmp_path):
     shutil.move(tmp_path / "images" / "images", folder / "images")
     shutil.copy(tmp_path / "tum" / "trajectory.tum", folder / "trajectory.tum")
     shutil.copy(tiny_dataset / "truth" / "camera.json", folder / "camera.json")
+    # One thread: the mapper then repeats itself (with two, on this 20-frame set it
+    # once built no model at all in CI, 2026-12-20; the test is about the import).
     result = run(
-        "check-real", str(folder), "--method", "videoscope-unwrap", "-o", str(tmp_path / "o")
+        "check-real",
+        str(folder),
+        "--method",
+        "videoscope-unwrap",
+        "-o",
+        str(tmp_path / "o"),
+        "--set",
+        "sfm.threads=1",
     )
     assert result.returncode == 0, result.stderr[-2000:]
     check = json.loads((tmp_path / "o" / "check.json").read_text())
