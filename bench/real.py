@@ -195,8 +195,6 @@ def check_real(
 ) -> dict[str, Any]:
     """Run the method's SfM step on a known-camera set into `out`, score its cameras and
     write `out/check.json` (SI: metres, radians, seconds); the same dict."""
-    import pycolmap
-
     from pipeline.stage import with_changes
 
     known = import_known(folder)
@@ -215,13 +213,7 @@ def check_real(
     t0 = time.perf_counter()
     module.main(conf, inputs, out)
     seconds = time.perf_counter() - t0
-    rec = pycolmap.Reconstruction(str(out / RUN.sfm / "model"))
-    est: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-    for image in rec.images.values():
-        if image.has_pose:
-            pose = image.cam_from_world().matrix()
-            est[frame_index(image.name)] = (pose[:, :3], pose[:, 3])
-    result = score(known, est)
+    result = score(known, estimated_poses(out / RUN.sfm / "model"))
     sfm_info = read_json_object(out / RUN.sfm_record, "the SfM stage's sfm.json")
     result.update(
         folder=str(known.folder),
@@ -236,6 +228,22 @@ def check_real(
     )
     write_json(out / CHECK, result)
     return result
+
+
+def estimated_poses(model: Path) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """cam_from_world (R, t) of each registered image by index; none where the SfM step
+    built no model (it leaves the folder empty), which scores as nothing registered."""
+    import pycolmap
+
+    est: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    if not model.is_dir() or not any(model.iterdir()):
+        log.warning("check-real: %s holds no model; nothing registered", model)
+        return est
+    for image in pycolmap.Reconstruction(str(model)).images.values():
+        if image.has_pose:
+            pose = image.cam_from_world().matrix()
+            est[frame_index(image.name)] = (pose[:, :3], pose[:, 3])
+    return est
 
 
 def score(known: KnownSet, est: dict[int, tuple[np.ndarray, np.ndarray]]) -> dict[str, Any]:

@@ -217,3 +217,15 @@ def test_cameras_along_a_line_have_their_rotations_aligned_by_orientation():
     errs = camera_errors(est_R, est_t, true_R, true_t)
     assert errs.rotation_alignment == "orientations"
     assert errs.centre_rmse < 1e-9 and errs.rotation.max() < 1e-6
+
+
+def test_an_sfm_step_that_built_no_model_scores_as_nothing_registered(tmp_path):
+    # The SfM stage leaves its model folder empty when mapping builds nothing; check-real
+    # then reports 0 registered instead of failing in pycolmap's reader.
+    from bench.real import estimated_poses, import_known, score
+
+    (tmp_path / "model").mkdir()
+    assert estimated_poses(tmp_path / "model") == {}
+    result = score(import_known(TEMPLE), {})
+    assert result["registered"] == 0 and result["registered_fraction"] == 0.0
+    assert len(result["unregistered"]) == result["images"] > 0
