@@ -76,22 +76,29 @@ class AutoExposure:
 def metered_factor(signal: np.ndarray, weights: np.ndarray, target: float) -> float:
     """Factor A whose weighted mean of min(A · luminance, 1) is the target.
 
-    `weights` (H, W) is the metering pattern; zero outside the image.
+    `weights` (H, W) is the metering pattern; zero outside the image. The clipped mean
+    is piecewise linear in A, with a knee where each pixel clips (A = 1 / luminance), so
+    it is solved exactly on the luminances sorted once: 60 bisection steps over every
+    pixel cost half a second a frame at 1920 × 960.
     """
     keep = weights > 0
     luma = (signal[keep] @ LUMA).astype(np.float64)
     w = weights[keep].astype(np.float64)
     if luma.size == 0 or luma.max() <= 0:
         return 1.0
-    w /= w.sum()
-    lo, hi = 1e-6 / luma.max(), 1e6 / max(luma.mean(), 1e-30)
-    for _ in range(60):  # bisection in log space: the clipped mean is monotonic in A
-        mid = math.sqrt(lo * hi)
-        if np.minimum(mid * luma, 1.0) @ w < target:
-            lo = mid
-        else:
-            hi = mid
-    return math.sqrt(lo * hi)
+    order = np.argsort(luma)[::-1]  # brightest first: they clip first as A grows
+    luma, w = luma[order], w[order] / w.sum()
+    clipped = np.concatenate([[0.0], np.cumsum(w)])  # W_m: weight of the m brightest
+    rest = np.cumsum((w * luma)[::-1])[::-1]  # S_m: weighted luminance from m on
+    rest = np.concatenate([rest, [0.0]])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # Clipped mean at each knee A = 1 / luma[m]: the m + 1 brightest are clipped.
+        at_knee = np.where(luma > 0, clipped[1:] + rest[1:] / luma, np.inf)
+    m = int(np.searchsorted(at_knee, target))  # the m brightest clip at the answer
+    lo, hi = 1e-6 / luma[0], 1e6 / max(float(luma.mean()), 1e-30)
+    if m >= len(luma) or rest[m] <= 0:  # the target is out of reach: as bright as allowed
+        return float(hi)
+    return float(min(max((target - clipped[m]) / rest[m], lo), hi))
 
 
 def highlight_factor(signal: np.ndarray, valid: np.ndarray, level: float = 0.85) -> float:

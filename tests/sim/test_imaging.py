@@ -46,6 +46,40 @@ def test_metering_hits_the_target_and_respects_saturation():
     assert metered_factor(centre, weights, 0.18) < metered_factor(border, weights, 0.18)
 
 
+def _bisected_factor(luma: np.ndarray, w: np.ndarray, target: float) -> float:
+    lo, hi = 1e-9, 1e9
+    for _ in range(200):
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if np.minimum(mid * luma, 1) @ w < target else (lo, mid)
+    return math.sqrt(lo * hi)
+
+
+@pytest.mark.parametrize("clipped_share", [0.0, 0.05, 0.5])
+def test_the_exact_metering_equals_a_bisection_of_the_clipped_mean(clipped_share):
+    rng = np.random.default_rng(3)
+    signal = rng.lognormal(-6, 1.5, (40, 50, 3)).astype(np.float32)
+    bright = rng.random((40, 50)) < clipped_share
+    signal[bright] *= 1e4  # these saturate at any factor near the answer
+    signal[:2] = 0  # black rows count with their weight
+    weights = rng.uniform(0.1, 1, (40, 50)).astype(np.float32)
+    weights[5:9] = 0  # outside the image: not metered
+    keep = weights > 0
+    luma = (signal[keep] @ np.array([0.2126, 0.7152, 0.0722], np.float32)).astype(np.float64)
+    w = weights[keep].astype(np.float64)
+    w /= w.sum()
+    target = 0.18 if clipped_share < 0.5 else 0.6
+    a = metered_factor(signal, weights, target)
+    assert a == pytest.approx(_bisected_factor(luma, w, target), rel=1e-9)
+    assert np.minimum(a * luma, 1) @ w == pytest.approx(target, rel=1e-9)
+
+
+def test_metering_a_scene_too_dark_for_the_target_gives_the_largest_factor():
+    signal = np.zeros((8, 8, 3), np.float32)
+    signal[0, 0] = 1e-3  # one lit pixel of 64: even clipped it averages 1/64 < 0.18
+    a = metered_factor(signal, np.ones((8, 8), np.float32), 0.18)
+    assert a == pytest.approx(1e6 / (1e-3 / 64), rel=1e-6)
+
+
 def test_auto_exposure_moves_with_its_time_constant():
     ae = AutoExposure(target=0.18, time_constant=1.0)
     mask = np.ones((8, 8), np.float32)
