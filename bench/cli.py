@@ -126,8 +126,7 @@ def render(
     """Render a scene into a dataset: observed video + calibration, and the exact truth."""
     _setup_logging(verbose)
     try:
-        from sim.budget import check_budget
-        from sim.render import check_output, render_dataset
+        from sim.render import check_output, check_render, render_dataset
         from sim.spec import load_spec_source, parse_spec_changes
 
         spec, source = load_spec_source(
@@ -140,7 +139,7 @@ def render(
             changes=parse_spec_changes(set_ or []),
         )
         check_output(out, overwrite)
-        check_budget(spec)  # before the progress bar: a refusal is one line
+        check_render(spec)  # before the progress bar: a refusal is one line
         with _progress() as bar:
             task = bar.add_task(f"rendering {spec.name}", total=None)
             result = render_dataset(
@@ -472,14 +471,13 @@ def run(
     """Render a scene, reconstruct it and score the result: OUT/dataset, OUT/run."""
     _setup_logging(verbose)
     try:
-        from sim.budget import check_budget
-        from sim.render import render_dataset
+        from sim.render import check_render, render_dataset
         from sim.spec import load_spec_source
 
         spec, source = load_spec_source(scene, frames=frames, spp=spp, seed=seed)
         dataset = out / "dataset"
         if overwrite or not (dataset / "metadata.json").is_file():
-            check_budget(spec)
+            check_render(spec)
             with _progress() as bar:
                 task = bar.add_task(f"rendering {spec.name}", total=None)
                 render_dataset(

@@ -18,6 +18,7 @@ import math
 import numpy as np
 
 from .camera_models import pixel_rays, project
+from .denoise import denoise_radiance
 from .geometry import TriMesh
 from .laser import laser_geometry, ray_directions, sheet_sigma
 from .laser_emitter import emitter_dict, set_laser_pose
@@ -31,6 +32,7 @@ SAMPLER = "multijitter"  # at 4 spp about as clean as 16 spp of independent samp
 WATER_COLOUR_CLEAR = np.array([0.02, 0.025, 0.02])
 WATER_COLOUR_MUDDY = np.array([0.16, 0.12, 0.07])
 LASER_MIN_DEPTH = 3
+GUIDES = "albedo:albedo,normal:sh_normal"  # the aov integrator's outputs after RGB
 
 
 def _bitmap(data: np.ndarray) -> dict:
@@ -46,13 +48,27 @@ def _bitmap(data: np.ndarray) -> dict:
     }
 
 
+def _texture(data: np.ndarray) -> dict | float:
+    """A map as a bitmap texture, or as its one value where it holds only one (a brick
+    wall's metallic map is all 0): bilinear filtering of a uniform map gives that value
+    everywhere, so the image is the same, and the texel fetches are saved (about a tenth
+    of brick-well's render time)."""
+    flat = np.asarray(data, np.float32).reshape(-1, data.shape[2] if data.ndim == 3 else 1)
+    first = flat[0]
+    if not np.all(flat == first):
+        return _bitmap(data)
+    if flat.shape[1] == 1:
+        return float(first[0])
+    return {"type": "rgb", "value": [float(c) for c in first]}
+
+
 def material_bsdf(maps: WallMaps) -> dict:
     """Principled BSDF with the atlas maps, bump-mapped by the fine relief, two-sided."""
     principled = {
         "type": "principled",
-        "base_color": _bitmap(maps.albedo),
-        "roughness": _bitmap(maps.roughness),
-        "metallic": _bitmap(maps.metallic),
+        "base_color": _texture(maps.albedo),
+        "roughness": _texture(maps.roughness),
+        "metallic": _texture(maps.metallic),
         "specular": 0.5,
     }
     # Heights are metres and UVs span the wall in metres, so scale 1 is physical.
@@ -238,6 +254,9 @@ class MitsubaScene:
 
         self.model = model
         d = scene_dict(model)
+        self._denoise = model.spec.render.denoise != "none"
+        if self._denoise:  # the first hit's albedo and normal guide the denoiser
+            d["integrator"] = {"type": "aov", "aovs": GUIDES, "integrator": d["integrator"]}
         self._own_sensor = sensor is None
         if sensor is not None:
             d["sensor"] = sensor
@@ -304,6 +323,8 @@ class MitsubaScene:
         out = np.zeros((cam.height, cam.width, 3), np.float32)
         if self._lit:
             out = np.array(mi.render(self.scene, self.params, seed=seed, spp=spp), np.float32)
+            if self._denoise:  # channels: radiance, albedo, normal (GUIDES)
+                out = denoise_radiance(out[..., :3], out[..., 3:6], out[..., 6:9])
         if self.laser_scene is not None:
             seed2 = seed + 1 if laser_seed is None else laser_seed
             img = mi.render(self.laser_scene, self.laser_params, seed=seed2, spp=spp)

@@ -34,11 +34,12 @@ from formats.versions import versions
 from formats.video import write_video
 
 from .board_clip import VIEWS, board_texture, board_views, clip_board, paper_corners
-from .budget import check_budget
+from .budget import RenderBudget, check_budget
 from .calibration import CLIP, TARGET, reference_spec, target_json
 from .camera_models import pixel_rays
 from .centreline import build_centreline
 from .dataset import write_observed_static, write_truth_static
+from .denoise import check_denoiser
 from .imaging import (
     AutoExposure,
     expose,
@@ -92,6 +93,14 @@ def interrupt_as_such() -> Iterator[None]:
                 raise KeyboardInterrupt(str(cause)) from None
             cause = cause.__cause__ or cause.__context__
         raise
+
+
+def check_render(spec: Spec) -> RenderBudget:
+    """The refusals of a spec before anything is built: too many frames, too large an
+    atlas, a denoiser that is not installed (each one line naming the field)."""
+    budget = check_budget(spec)
+    check_denoiser(spec.render.denoise)
+    return budget
 
 
 def _prepare_partial(out: Path, spec_hash: str, overwrite: bool) -> Path:
@@ -174,7 +183,7 @@ def render_dataset(
     spec_hash = spec.spec_hash()
     # Refusals first (no variant, too many frames, too large an atlas): nothing written.
     variant = select_variant(variant)
-    check_budget(spec)
+    check_render(spec)
     hold_libraries("drjit", "cv2")
     partial = _prepare_partial(out, spec_hash, overwrite)
     t0 = time.perf_counter()

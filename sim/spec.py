@@ -667,6 +667,12 @@ class Render(_Model):
     max_depth: int = Field(3, description="Longest light path (3 = one interreflection).", ge=2)
     frames: int | None = Field(None, description="Render only the first N frames.", ge=1)
     depth: bool = Field(False, description="Write per-frame truth depth (distance along rays).")
+    denoise: Literal["none", "oidn"] = Field(
+        "none",
+        description="Denoise the rendered radiance before the camera's own noise: 'oidn' "
+        "(Intel Open Image Denoise, guided by the first hit's albedo and normal; the "
+        "laser's pass is left as rendered).",
+    )
 
 
 class Spec(_Model):
