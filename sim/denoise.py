@@ -16,10 +16,6 @@ import numpy as np
 from formats.errors import BoreBenchError
 from formats.threads import held_to
 
-# OIDN's "fast" quality: "balanced" took 1.1-1.7× as long for 1-3 % less error on
-# brick-well at 960 × 480 (docs/simulator.md).
-QUALITY = "fast"
-
 
 class DenoiserMissingError(BoreBenchError):
     """The spec asks for a denoiser that is not installed."""
@@ -72,7 +68,8 @@ def denoise_radiance(colour: np.ndarray, albedo: np.ndarray, normal: np.ndarray)
             flt.set_image(name, image, pyoidn.OIDN_FORMAT_FLOAT3)
         flt.set_image(pyoidn.OIDN_IMAGE_OUTPUT, out, pyoidn.OIDN_FORMAT_FLOAT3)
         flt.set_bool("hdr", True)
-        flt.set_int("quality", {"fast": pyoidn.OIDN_QUALITY_FAST}[QUALITY])
+        # "balanced" took 1.1-1.7× as long for 1-3 % less error on brick-well at 960 × 480.
+        flt.set_int("quality", pyoidn.OIDN_QUALITY_FAST)
         flt.commit()
         flt.execute()
         error = device.get_error()

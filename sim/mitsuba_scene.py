@@ -51,8 +51,8 @@ def _bitmap(data: np.ndarray) -> dict:
 def _texture(data: np.ndarray) -> dict | float:
     """A map as a bitmap texture, or as its one value where it holds only one (a brick
     wall's metallic map is all 0): bilinear filtering of a uniform map gives that value
-    everywhere, so the image is the same, and the texel fetches are saved (about a tenth
-    of brick-well's render time)."""
+    everywhere, so the image is the same, and the texel fetches are saved (brick-well
+    at 1920 × 960, 4 spp: 6.2 → 5.5 s in one measurement)."""
     flat = np.asarray(data, np.float32).reshape(-1, data.shape[2] if data.ndim == 3 else 1)
     first = flat[0]
     if not np.all(flat == first):
