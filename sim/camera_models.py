@@ -31,6 +31,7 @@ NUMPY = SimpleNamespace(
     asin=np.arcsin,
     select=np.where,
     maximum=np.maximum,
+    minimum=np.minimum,
     abs=np.abs,
 )
 
@@ -46,6 +47,7 @@ def drjit_namespace() -> SimpleNamespace:
         asin=dr.asin,
         select=dr.select,
         maximum=dr.maximum,
+        minimum=dr.minimum,
         abs=dr.abs,
     )
 
@@ -148,3 +150,34 @@ def camera_from_spec(camera: Any) -> CameraModel:
     return CameraModel(
         "OPENCV_FISHEYE", w, h, (f, f, w / 2, h / 2, 0.0, 0.0, 0.0, 0.0), camera.fov / 2
     )
+
+
+@dataclass(frozen=True)
+class DualFisheye:
+    """A 360° camera of two back-to-back fisheyes on the optical axis (z), stitched into an
+    equirectangular frame as if every point lay at ``distance`` (m) from the centre; the
+    lenses are cross-faded over ``blend`` (rad, full width) around the seam (z = 0)."""
+
+    baseline: float
+    distance: float
+    blend: float
+
+    def front_weight(self, z: Any, xp: SimpleNamespace = NUMPY) -> Any:
+        """How much of unit direction (., ., z) the front lens gives: 1 ahead, 0 behind."""
+        half = math.sin(self.blend / 2)
+        if half <= 0.0:
+            return xp.select(z >= 0, 1.0, 0.0)
+        t = xp.minimum(xp.maximum((z + half) / (2 * half), 0.0), 1.0)
+        return t * t * (3.0 - 2.0 * t)
+
+    def ray(self, x: Any, y: Any, z: Any, front: Any, xp: SimpleNamespace = NUMPY) -> tuple:
+        """The ray the stitched panorama's direction (x, y, z) was really seen along.
+
+        ``front`` says which lens shows it. Returns the lens centre's z (its x and y are
+        0) and the unnormalised direction toward the point the stitcher assumed, both in
+        the camera frame; points nearer or farther than ``distance`` land off their true
+        direction by about baseline/2 · sin(angle to the axis) · (1/range - 1/distance).
+        """
+        oz = xp.select(front, 0.5 * self.baseline, -0.5 * self.baseline)
+        d = self.distance
+        return oz, (x * d, y * d, z * d - oz)

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from .camera_models import pixel_rays, project
+from .camera_models import DualFisheye, pixel_rays, project
 from .denoise import denoise_radiance
 from .geometry import TriMesh
 from .laser import laser_geometry, ray_directions, sheet_sigma
@@ -135,7 +135,9 @@ def _daylight(model: SceneModel) -> dict:
 
 
 def _sensor(model: SceneModel) -> dict:
-    return _colmap_sensor(model.camera, model.spec.render.spp)
+    stitch = model.spec.probe.camera.stitch
+    rig = None if stitch is None else DualFisheye(stitch.baseline, stitch.distance, stitch.blend)
+    return _colmap_sensor(model.camera, model.spec.render.spp, rig)
 
 
 def jittered_count(spp: int) -> int:
@@ -146,9 +148,9 @@ def jittered_count(spp: int) -> int:
     return columns * -(-spp // columns)
 
 
-def _colmap_sensor(cam, spp: int) -> dict:
+def _colmap_sensor(cam, spp: int, stitch: DualFisheye | None = None) -> dict:
     return {
-        "type": register(cam),
+        "type": register(cam, stitch),
         "shutter_open": 0.0,
         "shutter_close": 1.0,
         "film": {

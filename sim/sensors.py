@@ -13,13 +13,18 @@ import numpy as np
 
 from formats.tum import matrix_to_quat
 
-from .camera_models import CameraModel, drjit_namespace, unproject
+from .camera_models import CameraModel, DualFisheye, drjit_namespace, unproject
 
 PLUGIN = "borebench_camera"
 
 
-def register(camera: CameraModel) -> str:
-    """Register the sensor plugin for this camera; returns the plugin name to use."""
+def register(camera: CameraModel, stitch: DualFisheye | None = None) -> str:
+    """Register the sensor plugin for this camera; returns the plugin name to use.
+
+    With ``stitch`` an equirectangular camera is rendered as two stitched fisheyes: each
+    sample looks from the lens that shows its direction, chosen at random in the blend
+    band with the lens' weight, so the pixels there average to the stitcher's cross-fade.
+    """
     import drjit as dr
     import mitsuba as mi
 
@@ -43,6 +48,12 @@ def register(camera: CameraModel) -> str:
             a = dr.clip(time, 0.0, 1.0)
             q = dr.normalize(dr.lerp(self.q_open, self.q_close, a))
             origin = dr.lerp(self.t_open, self.t_close, a)
+            if stitch is not None:
+                # RGB variants draw no aperture or wavelength sample: hash the film sample.
+                h = dr.sin(12.9898 * sample2.x + 78.233 * sample2.y + 37.719 * time) * 43758.5453
+                front = h - dr.floor(h) < stitch.front_weight(z, xp)
+                oz, (x, y, z) = stitch.ray(x, y, z, front, xp)
+                origin += _rotate(q, mi.Vector3f(0.0, 0.0, oz))
             d = _rotate(q, mi.Vector3f(x, y, z))
             ray = mi.Ray3f(origin, dr.normalize(d), time, [])
             return ray, dr.select(valid & active, mi.Spectrum(1.0), mi.Spectrum(0.0))

@@ -363,6 +363,32 @@ class CalibrationClip(_Model):
         return self
 
 
+class Stitch(_Model):
+    """Two back-to-back fisheyes stitched into the equirectangular frame, as a consumer 360°
+    camera makes it (000's GoPro Fusion). The lenses sit on the optical axis (z), one each
+    side of the camera centre, and each covers its half of the sphere; the stitcher maps
+    every direction as if its point lay at `distance` from the centre, so nearer and
+    farther points are misplaced near the seam (the ring at 90° from the axis), and in the
+    `blend` band either side of it the two lenses' images are cross-faded. The camera
+    centre of the truth poses is the midpoint between the lenses."""
+
+    baseline: Length = Field(
+        description="Distance between the two lenses' centres (the Fusion's body is about "
+        "40 mm thick).",
+        gt=0,
+        le=0.2,
+    )
+    distance: Length = Field(
+        description="Distance the stitcher assumes to every point (its stitch distance).", gt=0
+    )
+    blend: Angle = Field(
+        math.radians(5),
+        description="Width of the cross-faded band around the seam (0: a hard seam).",
+        ge=0,
+        le=math.radians(40) + 1e-9,
+    )
+
+
 class Camera(_Model):
     """The camera: a COLMAP camera model and its image formation."""
 
@@ -406,6 +432,11 @@ class Camera(_Model):
         "errors as a fraction of the image size, and 0.1 e of fisheye distortion errors; a "
         "table gives each (see NominalError).",
     )
+    stitch: Stitch | None = Field(
+        None,
+        description="EQUIRECTANGULAR only: render it as two stitched back-to-back fisheyes "
+        "(seam and parallax errors) instead of an ideal single-centre panorama.",
+    )
     calibration_clip: CalibrationClip | None = Field(
         None,
         description="Render a checkerboard calibration clip (observed/calibration/checkerboard/) "
@@ -417,6 +448,8 @@ class Camera(_Model):
         n_params = {"PINHOLE": 4, "OPENCV_FISHEYE": 8, "EQUIRECTANGULAR": 0}[self.model]
         if self.width % 2 or self.height % 2:
             raise ValueError("width and height must be even (H.264 4:2:0 video)")
+        if self.stitch is not None and self.model != "EQUIRECTANGULAR":
+            raise ValueError(f"'stitch' is for an EQUIRECTANGULAR camera, not {self.model}")
         if self.model == "EQUIRECTANGULAR":
             if self.calibration_clip is not None:
                 raise ValueError(

@@ -8,7 +8,7 @@ import numpy as np
 import pycolmap
 import pytest
 
-from sim.camera_models import CameraModel, project, unproject
+from sim.camera_models import CameraModel, DualFisheye, project, unproject
 from sim.motion import so3_exp
 
 CAMERAS = [
@@ -161,3 +161,83 @@ def test_the_sensor_asks_the_multijitter_sampler_for_the_count_it_takes(variant)
         taken = mi.load_dict({"type": SAMPLER, "sample_count": jittered_count(spp)})
         assert taken.sample_count() == jittered_count(spp) >= spp
     assert jittered_count(32) == 35 and jittered_count(36) == 36
+
+
+STITCHED = DualFisheye(baseline=0.04, distance=1.0, blend=math.radians(10))
+
+
+def test_a_stitched_panorama_is_exact_at_the_stitch_distance_and_off_elsewhere():
+    rng = np.random.default_rng(5)
+    d = rng.normal(size=(2000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    front = d[:, 2] >= 0
+    oz, (x, y, z) = STITCHED.ray(d[:, 0], d[:, 1], d[:, 2], front)
+    seen = np.stack([x, y, z], 1)
+    # Every ray from its lens passes through the point the stitcher assumed.
+    lens = np.stack([0 * oz, 0 * oz, oz], 1)
+    assert np.allclose(lens + seen, d * STITCHED.distance)
+    assert np.allclose(np.abs(oz), 0.02) and np.array_equal(oz > 0, front)
+    # A point 0.2 m away at the seam: each lens sees it off by b/2 (1/r - 1/D), opposite ways.
+    seam = np.array([[1.0, 0.0, 0.0]])
+    offs = []
+    for is_front in (True, False):
+        oz, ray = STITCHED.ray(*seam.T, np.array([is_front]))
+        true_dir = seam[0] * 0.2 - np.array([0, 0, oz[0]])
+        cos = np.dot(np.ravel(ray), true_dir) / np.linalg.norm(ray) / np.linalg.norm(true_dir)
+        offs.append(math.acos(min(1.0, cos)))
+    assert offs == pytest.approx([0.02 * (1 / 0.2 - 1.0)] * 2, rel=0.05)
+
+
+def test_the_lenses_cross_fade_across_the_blend_band():
+    z = np.linspace(-1, 1, 2001)
+    w = STITCHED.front_weight(z)
+    half = math.sin(STITCHED.blend / 2)
+    assert np.all(np.diff(w) >= 0) and w[1000] == pytest.approx(0.5)
+    assert np.all(w[z >= half] == 1) and np.all(w[z <= -half] == 0)
+    hard = DualFisheye(0.04, 1.0, 0.0).front_weight(z)
+    assert set(np.unique(hard)) == {0.0, 1.0}
+
+
+def test_the_stitched_sensor_looks_from_the_lens_that_shows_each_direction(variant):
+    import mitsuba as mi
+
+    from sim.sensors import register, set_pose
+
+    cam = CAMERAS[2]
+    plugin = register(cam, STITCHED)
+    scene = mi.load_dict(
+        {
+            "type": "scene",
+            "sensor": {
+                "type": plugin,
+                "shutter_open": 0.0,
+                "shutter_close": 1.0,
+                "film": {"type": "hdrfilm", "width": cam.width, "height": cam.height},
+            },
+        }
+    )
+    params = mi.traverse(scene)
+    rng = np.random.default_rng(6)
+    pose = random_pose(rng)
+    set_pose(params, "sensor", pose, pose)
+    params.update()
+    n = 20000
+    u, v = rng.uniform(0, cam.width, n), rng.uniform(0, cam.height, n)
+    ray, _ = scene.sensors()[0].sample_ray(
+        mi.Float(0.5), mi.Float(0.5), mi.Point2f(u / cam.width, v / cam.height), mi.Point2f(0.5)
+    )
+    origin = (np.array(ray.o).reshape(3, -1).T - pose[:3, 3]) @ pose[:3, :3]
+    d = np.array(ray.d).reshape(3, -1).T @ pose[:3, :3]
+    ideal = np.stack(unproject(cam, u, v)[:3], 1)
+    # Each ray starts on a lens and passes through the stitcher's point along the pixel.
+    assert np.allclose(origin[:, :2], 0, atol=1e-5)
+    assert np.allclose(np.abs(origin[:, 2]), 0.02, atol=1e-5)
+    t = ((ideal * STITCHED.distance - origin) * d).sum(1)
+    assert np.allclose(origin + t[:, None] * d, ideal * STITCHED.distance, atol=1e-4)
+    # Outside the band the lens is the one facing the direction; inside it, a fair mix.
+    half = math.sin(STITCHED.blend / 2)
+    front = origin[:, 2] > 0
+    assert np.all(front[ideal[:, 2] > half]) and not np.any(front[ideal[:, 2] < -half])
+    band = np.abs(ideal[:, 2]) < half
+    expected = STITCHED.front_weight(ideal[band, 2]).mean()
+    assert front[band].mean() == pytest.approx(expected, abs=0.05)

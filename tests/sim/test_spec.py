@@ -52,6 +52,10 @@ def test_units_are_parsed_into_si():
             "probe.camera: an EQUIRECT",
         ),
         (
+            lambda d: d["probe"]["camera"].update(stitch={"baseline": "40 mm", "distance": "1 m"}),
+            "probe.camera: 'stitch' is for an EQUIRECTANGULAR camera, not OPENCV_FISHEYE",
+        ),
+        (
             lambda d: d["probe"]["camera"].update(width=255),
             "probe.camera: width and height must be even",
         ),
