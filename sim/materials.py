@@ -88,6 +88,50 @@ def _stains(p: Patch, surf: Surface, rich: float, seed: int) -> None:
     surf.coat(alpha, rgb8(62, 52, 40), 0.85, 0.0)
 
 
+def service_weight(rich: float) -> float:
+    """How much a wall in service is soiled (colonies, damp, lime): ~0 when poor.
+
+    Graded like :func:`feature_weight` but fuller by medium richness: 000's pipes were
+    "relatively simple" yet reconstructable because "attachments, defects and colour
+    changes exist in serving sewage or drainage pipes" (000, section 4).
+    """
+    return float(smoothstep(0.1, 0.7, np.float32(rich)))
+
+
+def _colonies(
+    p: Patch,
+    surf: Surface,
+    weight: float,
+    colour: Array,
+    seed: int,
+    where: float | Array = 1.0,
+    opacity: float = 0.55,
+) -> None:
+    """Clustered blotches 3-30 mm across: biofilm, mould or flocculent dirt on the wall.
+
+    This is the scale a 360° camera resolves a few decimetres away (a pixel is 1-2 mm at
+    1920 px), so in a plain pipe these, not sand grains, are what features lock on to.
+    ``weight`` sets how many (a pipe with few colonies has few, each still plain to see);
+    ``where`` thins them out by place; ``opacity`` is a blotch's typical cover (thin
+    films 0.5, caked dirt more). Each blotch is mottled and darker at its core.
+    """
+    if weight <= 0.0:
+        return
+    mottle = p.fbm(sub_seed(seed, "col_mottle"), 0.012, finest=0.0015)
+    strength = np.clip(opacity + 0.25 * mottle, 0.2, 0.95) * (0.5 + 0.5 * weight) * where
+    dark = as_colour(colour) * 0.55
+    for i, (lam, cov) in enumerate(((0.08, 0.05), (0.03, 0.08), (0.012, 0.1), (0.005, 0.08))):
+        blot = p.spots(sub_seed(seed, "colony", i), lam, cov * weight, clump=0.9)
+        tone = mix(as_colour(colour), dark, smoothstep(0.3, 1.0, blot))
+        surf.coat(blot * strength, tone, 0.9, 0.0)
+
+
+def _damp(p: Patch, surf: Surface, weight: float, seed: int) -> None:
+    """Damp patches: broad darker clouds where the wall holds water."""
+    damp = smoothstep(0.0, 1.4, p.fbm(sub_seed(seed, "damp"), 0.6, finest=0.03))
+    surf.shade(1.0 - 0.3 * weight * damp)
+
+
 _SCRATCH_CELL_S = 0.15  # m along s: one candidate scratch per cell
 _SCRATCH_CELL_A = 0.05  # m around
 
@@ -348,6 +392,10 @@ def _pvc(p: Patch, rich: float, colour: Array | None, seed: int) -> Surface:
     bottom = np.cos(2 * math.pi * (p.frac - 0.5))[None, :]
     tide = smoothstep(0.8, 0.95, bottom + 0.04 * p.fbm(sub_seed(seed, "tide"), 0.05, finest=0.005))
     surf.coat(tide * 0.3 * feat, rgb8(140, 120, 90), 0.5, 0.0)
+    # Flocculent dirt stuck to the wall (000's drain), thickest toward the invert.
+    serv = service_weight(rich)
+    where = 0.6 + 0.4 * smoothstep(-0.5, 0.9, bottom)
+    _colonies(p, surf, serv, rgb8(92, 78, 58), seed, where, opacity=0.8)
     light = np.clip(base * 1.15 + 0.06, 0, 1)
     _scratches(p, surf, 0.8 * feat, seed, light, 0.00001, 0.0, 0.45)
     return surf
@@ -424,6 +472,12 @@ def _cement(p: Patch, rich: float, colour: Array | None, seed: int) -> Surface:
     surf.shade(1.0 + lerp(0.01, 0.04, rich) * band + 0.04 * feat * trowel)
     surf.height += (0.00015 * relief + 0.0001 * trowel + 0.0002 * seam_line).astype(np.float32)
     _stains(p, surf, rich, seed)
+    serv = service_weight(rich)
+    _damp(p, surf, serv, seed)
+    _colonies(p, surf, serv, rgb8(84, 88, 74), seed)
+    # Lime blooms: white salts where water seeps through.
+    lime = p.fbm(sub_seed(seed, "lime"), 0.05, finest=0.002)
+    surf.coat(smoothstep(1.3, 2.3, lime) * 0.7 * serv, rgb8(226, 224, 214), 0.95, 0.0)
     rust = p.fbm(sub_seed(seed, "rustdrip"), 0.02, finest=0.002, stretch=1 / 6)
     surf.coat(smoothstep(1.8, 2.8, rust) * 0.45 * feat, rgb8(140, 98, 66), 0.9, 0.0)
     surf.roughness += 0.04 * relief

@@ -246,3 +246,18 @@ def test_every_material_has_a_summary_shown_in_the_spec_reference():
     row = next(line for line in reference().splitlines() if line.startswith("| `material` |"))
     for name, material in MATERIALS.items():
         assert material.summary and f"`{name}` ({material.summary})" in row
+
+
+@pytest.mark.parametrize(("material", "least"), [("cement", 500), ("pvc", 40)])
+def test_walls_in_service_show_blotches_at_the_scale_a_360_camera_resolves(material, least):
+    # At 1 px/mm a texel is about what a 1920-px 360° camera's pixel covers 0.3 m away:
+    # a medium wall's soiling (colonies, dirt, lime) gives it features at that scale,
+    # while a poor one stays plain (the old recipes gave 307 and 0 here).
+    grid = make_grid(0.6, 0.4, 1)
+    blue = {"colour": (0.05, 0.16, 0.45)} if material == "pvc" else {}
+    kp = {
+        r: sift_keypoints(luminance(make_wall_maps(make_wall(material, r, 1, **blue), grid, 1)))
+        for r in ("poor", "medium")
+    }
+    assert kp["poor"] <= 10, kp
+    assert kp["medium"] >= least, kp
