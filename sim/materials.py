@@ -88,14 +88,18 @@ def _stains(p: Patch, surf: Surface, rich: float, seed: int) -> None:
     surf.coat(alpha, rgb8(62, 52, 40), 0.85, 0.0)
 
 
-def service_weight(rich: float) -> float:
-    """How much a wall in service is soiled (colonies, damp, lime): ~0 when poor.
+def service_weight(rich: float, perimeter: float) -> float:
+    """How much a drain or sewer wall in service is soiled (colonies, damp, lime).
 
     Graded like :func:`feature_weight` but fuller by medium richness: 000's pipes were
     "relatively simple" yet reconstructable because "attachments, defects and colour
-    changes exist in serving sewage or drainage pipes" (000, section 4).
+    changes exist in serving sewage or drainage pipes" (000, section 4). The blotches are
+    centimetres across, the scale of drains and wells; small-bore pipes (below ~60 mm,
+    the videoscope presets) keep their material's own texture, so the ramp runs over
+    perimeters of 0.2-0.5 m.
     """
-    return float(smoothstep(0.1, 0.7, np.float32(rich)))
+    size = smoothstep(0.2, 0.5, np.float32(perimeter))
+    return float(smoothstep(0.1, 0.7, np.float32(rich)) * size)
 
 
 def _colonies(
@@ -393,7 +397,7 @@ def _pvc(p: Patch, rich: float, colour: Array | None, seed: int) -> Surface:
     tide = smoothstep(0.8, 0.95, bottom + 0.04 * p.fbm(sub_seed(seed, "tide"), 0.05, finest=0.005))
     surf.coat(tide * 0.3 * feat, rgb8(140, 120, 90), 0.5, 0.0)
     # Flocculent dirt stuck to the wall (000's drain), thickest toward the invert.
-    serv = service_weight(rich)
+    serv = service_weight(rich, p.grid.perimeter_m)
     where = 0.6 + 0.4 * smoothstep(-0.5, 0.9, bottom)
     _colonies(p, surf, serv, rgb8(92, 78, 58), seed, where, opacity=0.8)
     light = np.clip(base * 1.15 + 0.06, 0, 1)
@@ -472,12 +476,13 @@ def _cement(p: Patch, rich: float, colour: Array | None, seed: int) -> Surface:
     surf.shade(1.0 + lerp(0.01, 0.04, rich) * band + 0.04 * feat * trowel)
     surf.height += (0.00015 * relief + 0.0001 * trowel + 0.0002 * seam_line).astype(np.float32)
     _stains(p, surf, rich, seed)
-    serv = service_weight(rich)
-    _damp(p, surf, serv, seed)
-    _colonies(p, surf, serv, rgb8(84, 88, 74), seed)
-    # Lime blooms: white salts where water seeps through.
-    lime = p.fbm(sub_seed(seed, "lime"), 0.05, finest=0.002)
-    surf.coat(smoothstep(1.3, 2.3, lime) * 0.7 * serv, rgb8(226, 224, 214), 0.95, 0.0)
+    serv = service_weight(rich, p.grid.perimeter_m)
+    if serv > 0.0:
+        _damp(p, surf, serv, seed)
+        _colonies(p, surf, serv, rgb8(84, 88, 74), seed)
+        # Lime blooms: white salts where water seeps through.
+        lime = p.fbm(sub_seed(seed, "lime"), 0.05, finest=0.002)
+        surf.coat(smoothstep(1.3, 2.3, lime) * 0.7 * serv, rgb8(226, 224, 214), 0.95, 0.0)
     rust = p.fbm(sub_seed(seed, "rustdrip"), 0.02, finest=0.002, stretch=1 / 6)
     surf.coat(smoothstep(1.8, 2.8, rust) * 0.45 * feat, rgb8(140, 98, 66), 0.9, 0.0)
     surf.roughness += 0.04 * relief
