@@ -10,6 +10,7 @@ surface points of the grid) and `mesh.json` (area, counts).
 from __future__ import annotations
 
 import logging
+import math
 from pathlib import Path
 
 import numpy as np
@@ -34,12 +35,21 @@ OUTPUTS = (RUN.mesh, RUN.dense, RUN.mesh_record)
 class Conf(StageConf):
     """voxel_sizes: voxel edge per pipe size; trunc_voxels: TSDF truncation;
     block_resolution: voxels per block edge; min_weight: observations a surface voxel
-    needs to be kept (one depth map alone is noisy)."""
+    needs to be kept (one depth map alone is noisy). disparity_sigma_px: the stereo's
+    disparity error; each depth map is fused only out to the depth where that error
+    reaches the truncation, z = sqrt(truncation · f · baseline / σ), since farther depths
+    scatter beyond the band a TSDF averages over (None: to the dense stage's range)."""
 
     voxel_sizes: float = Field(0.004, gt=0)
     trunc_voxels: float = Field(4, gt=0)
     block_resolution: int = Field(8, ge=1)
     min_weight: float = Field(2.0, ge=0)
+    disparity_sigma_px: float | None = Field(0.5, gt=0)
+
+
+# Open3D's CPU marching cubes indexes the grid's voxels in 32 bits: with more blocks than
+# this (at 8³ voxels a block) it writes out of bounds; refuse instead of crashing.
+_MAX_VOXELS = 2**31 // 12
 
 
 confs = {"tsdf": Conf()}
@@ -58,6 +68,16 @@ def new_grid(voxel: float, block_resolution: int, block_count: int):
         block_count=block_count,
         device=o3c.Device("CPU:0"),
     )
+
+
+def reserve_blocks(grid, new_blocks: int) -> None:
+    """Make room for ``new_blocks`` more blocks. Open3D's CPU grid does not grow by itself:
+    past its capacity `integrate` writes beyond the hash map's buffers (cement-reducer's
+    fuse stage crashed with a segfault at 50,000 reserved blocks)."""
+    hashmap = grid.hashmap()
+    need = hashmap.size() + new_blocks
+    if need > hashmap.capacity():
+        hashmap.reserve(max(2 * hashmap.capacity(), need + need // 2))
 
 
 def integrate(
@@ -80,28 +100,44 @@ def integrate(
     blocks = grid.compute_unique_block_coordinates(
         d, k, e, 1.0, float(depth_max), trunc_voxel_multiplier=float(trunc)
     )
+    reserve_blocks(grid, int(blocks.shape[0]))
     grid.integrate(
         blocks, d, c, k, k, e, 1.0, float(depth_max), trunc_voxel_multiplier=float(trunc)
     )
 
 
+def trusted_depth(conf: Conf, voxel: float, focal_px: float, baseline_m: float) -> float:
+    """The depth (m) out to which a stereo pair's depth error stays within the truncation."""
+    if conf.disparity_sigma_px is None:
+        return math.inf
+    return math.sqrt(conf.trunc_voxels * voxel * focal_px * baseline_m / conf.disparity_sigma_px)
+
+
 def fuse_depths(records: list[dict], depth_dir: Path, conf: Conf, size: float, depth_max: float):
     """The TSDF grid of every depth map in `records` (depths.json entries)."""
     voxel = conf.voxel_sizes * size
-    # Blocks to reserve: the grid grows on demand, this only sizes its hash map.
+    # A first reservation; `integrate` grows it as the depth maps need.
     grid = new_grid(voxel, conf.block_resolution, 50000)
     for r in records:
         depth = np.load(depth_dir / f"{r['name']}.npy")
         colour = read_png(depth_dir / f"{r['name']}.png")
+        K = np.array(r["intrinsic"])
+        reach = trusted_depth(conf, voxel, float(K[0, 0]), float(r.get("baseline_m", math.inf)))
         integrate(
             grid,
             depth,
             colour,
-            np.array(r["intrinsic"]),
+            K,
             np.array(r["rect_from_world"]),
             conf.trunc_voxels,
-            depth_max,
+            min(depth_max, reach),
         )
+        if grid.hashmap().size() * conf.block_resolution**3 > _MAX_VOXELS:
+            raise InputError(
+                f"{depth_dir}: the depth maps touch {grid.hashmap().size()} TSDF blocks, more "
+                "than Open3D's marching cubes can index; raise fuse.voxel_sizes "
+                f"(now {conf.voxel_sizes}) or lower fuse.disparity_sigma_px"
+            )
     return grid
 
 

@@ -1,0 +1,65 @@
+"""The TSDF fusion's grid: it grows to hold every block the depth maps touch."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from formats.errors import InputError
+from formats.images import write_png
+from pipeline.fuse import Conf, fuse_depths, integrate, new_grid, trusted_depth
+
+K = np.array([[100.0, 0, 100], [0, 100.0, 100], [0, 0, 1]])
+
+
+def _fuse(block_count: int):
+    grid = new_grid(0.01, 8, block_count)
+    colour = np.full((200, 200, 3), 128, np.uint8)
+    for shift in (0.0, 0.5, 1.0):  # three views of a plane at 1 m, moving sideways
+        extrinsic = np.eye(4)
+        extrinsic[0, 3] = -shift
+        integrate(grid, np.ones((200, 200)), colour, K, extrinsic, 4.0, 3.0)
+    return grid
+
+
+def test_a_grid_that_must_grow_holds_the_same_surface_as_one_reserved_large():
+    small, large = _fuse(10), _fuse(100_000)
+    # Past its capacity Open3D's CPU grid writes out of bounds: it must never get there.
+    assert small.hashmap().size() <= small.hashmap().capacity()
+    assert small.hashmap().size() == large.hashmap().size() > 1000
+    a = small.extract_triangle_mesh(weight_threshold=0.5).to_legacy()
+    b = large.extract_triangle_mesh(weight_threshold=0.5).to_legacy()
+    # The plane seen: 2 m tall, 2 m wide plus the 1 m the views moved.
+    assert a.get_surface_area() == pytest.approx(6.0, rel=0.05)
+    assert a.get_surface_area() == pytest.approx(b.get_surface_area(), rel=1e-6)
+
+
+def test_depth_is_fused_only_as_far_as_the_stereo_error_stays_within_the_truncation():
+    conf = Conf()
+    # z²/(f b) · σ = truncation at the returned depth.
+    z = trusted_depth(conf, voxel=0.0016, focal_px=240.0, baseline_m=0.045)
+    assert z**2 / (240.0 * 0.045) * conf.disparity_sigma_px == pytest.approx(4 * 0.0016)
+    assert (
+        trusted_depth(conf.model_copy(update={"disparity_sigma_px": None}), 0.0016, 240, 0.045)
+        == math.inf
+    )
+
+
+def test_more_blocks_than_open3d_can_mesh_is_a_clear_error(tmp_path, monkeypatch):
+    import pipeline.fuse as fuse
+
+    np.save(tmp_path / "a.npy", np.ones((200, 200), np.float32))
+    write_png(tmp_path / "a.png", np.full((200, 200, 3), 128, np.uint8))
+    record = {
+        "name": "a",
+        "intrinsic": K.tolist(),
+        "rect_from_world": np.eye(4).tolist(),
+        "baseline_m": 1.0,
+    }
+    monkeypatch.setattr(fuse, "_MAX_VOXELS", 1000 * 512)
+    with pytest.raises(InputError, match="TSDF blocks.*raise fuse.voxel_sizes"):
+        fuse_depths([record], tmp_path, Conf(voxel_sizes=0.01), 1.0, 3.0)
+    monkeypatch.setattr(fuse, "_MAX_VOXELS", 10_000 * 512)
+    assert fuse_depths([record], tmp_path, Conf(voxel_sizes=0.01), 1.0, 3.0).hashmap().size() > 1000
