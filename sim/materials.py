@@ -396,10 +396,10 @@ def _pvc(p: Patch, rich: float, colour: Array | None, seed: int) -> Surface:
     bottom = np.cos(2 * math.pi * (p.frac - 0.5))[None, :]
     tide = smoothstep(0.8, 0.95, bottom + 0.04 * p.fbm(sub_seed(seed, "tide"), 0.05, finest=0.005))
     surf.coat(tide * 0.3 * feat, rgb8(140, 120, 90), 0.5, 0.0)
-    # Flocculent dirt stuck to the wall (000's drain), thickest toward the invert.
+    # Flocculent dirt stuck to the wall (000's drain: dark brown), thickest toward the invert.
     serv = service_weight(rich, p.grid.perimeter_m)
     where = 0.6 + 0.4 * smoothstep(-0.5, 0.9, bottom)
-    _colonies(p, surf, serv, rgb8(92, 78, 58), seed, where, opacity=0.8)
+    _colonies(p, surf, serv, rgb8(58, 46, 34), seed, where, opacity=0.85)
     light = np.clip(base * 1.15 + 0.06, 0, 1)
     _scratches(p, surf, 0.8 * feat, seed, light, 0.00001, 0.0, 0.45)
     return surf

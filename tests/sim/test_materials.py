@@ -248,7 +248,7 @@ def test_every_material_has_a_summary_shown_in_the_spec_reference():
         assert material.summary and f"`{name}` ({material.summary})" in row
 
 
-@pytest.mark.parametrize(("material", "least"), [("cement", 500), ("pvc", 40)])
+@pytest.mark.parametrize(("material", "least"), [("cement", 500), ("pvc", 150)])
 def test_walls_in_service_show_blotches_at_the_scale_a_360_camera_resolves(material, least):
     # At 1 px/mm a texel is about what a 1920-px 360° camera's pixel covers 0.3 m away:
     # a medium wall's soiling (colonies, dirt, lime) gives it features at that scale,
