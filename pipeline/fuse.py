@@ -89,9 +89,13 @@ def integrate(
     trunc: float,
     depth_max: float,
 ) -> None:
-    """One depth map (m, 0 = none) seen by a camera with rect_from_world `extrinsic`."""
+    """One depth map (m, 0 = none) seen by a camera with rect_from_world `extrinsic`;
+    one with no depth inside `depth_max` adds nothing (Open3D would abort on it)."""
     import open3d as o3d
     import open3d.core as o3c
+
+    if not np.any((depth > 0) & (depth <= depth_max)):
+        return
 
     d = o3d.t.geometry.Image(o3c.Tensor(np.ascontiguousarray(depth, np.float32)))
     c = o3d.t.geometry.Image(o3c.Tensor(np.ascontiguousarray(colour, np.float32) / 255.0))

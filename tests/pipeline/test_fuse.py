@@ -63,3 +63,11 @@ def test_more_blocks_than_open3d_can_mesh_is_a_clear_error(tmp_path, monkeypatch
         fuse_depths([record], tmp_path, Conf(voxel_sizes=0.01), 1.0, 3.0)
     monkeypatch.setattr(fuse, "_MAX_VOXELS", 10_000 * 512)
     assert fuse_depths([record], tmp_path, Conf(voxel_sizes=0.01), 1.0, 3.0).hashmap().size() > 1000
+
+
+def test_a_depth_map_with_nothing_within_reach_adds_nothing():
+    grid = new_grid(0.01, 8, 100)
+    colour = np.full((200, 200, 3), 128, np.uint8)
+    integrate(grid, np.full((200, 200), 5.0), colour, K, np.eye(4), 4.0, 3.0)
+    integrate(grid, np.zeros((200, 200)), colour, K, np.eye(4), 4.0, 3.0)
+    assert grid.hashmap().size() == 0
