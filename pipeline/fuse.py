@@ -35,7 +35,7 @@ OUTPUTS = (RUN.mesh, RUN.dense, RUN.mesh_record)
 class Conf(StageConf):
     """voxel_sizes: voxel edge per pipe size; trunc_voxels: TSDF truncation;
     block_resolution: voxels per block edge; min_weight: observations a surface voxel
-    needs to be kept (one depth map alone is noisy). disparity_sigma_px: the stereo's
+    needs to be kept. disparity_sigma_px: the stereo's
     disparity error; each depth map is fused only out to the depth where that error
     reaches the truncation, z = sqrt(truncation · f · baseline / σ), since farther depths
     scatter beyond the band a TSDF averages over (None: to the dense stage's range)."""
@@ -43,7 +43,11 @@ class Conf(StageConf):
     voxel_sizes: float = Field(0.004, gt=0)
     trunc_voxels: float = Field(4, gt=0)
     block_resolution: int = Field(8, ge=1)
-    min_weight: float = Field(2.0, ge=0)
+    # 1, not 2: on the 000 presets keeping voxels seen once raised F (brick-well 0.9949 →
+    # 0.9953, square-well 0.9937 → 0.9963, cement-reducer 0.50 → 0.61, pvc-drain 0.35 →
+    # 0.42) except with the stitched camera (square-well 0.980 → 0.971: its parallax
+    # puts single views' depths off the wall); precision is 0.004-0.08 lower.
+    min_weight: float = Field(1.0, ge=0)
     disparity_sigma_px: float | None = Field(0.5, gt=0)
 
 
