@@ -62,18 +62,18 @@ def test_fisheye_extends_past_90_degrees():
     assert valid[0] and z[0] == pytest.approx(math.cos(theta), abs=1e-9)
 
 
-@pytest.mark.parametrize("cam", CAMERAS, ids=lambda c: c.model)
-def test_mitsuba_sensor_rays_match_pycolmap(variant, cam):
+def sensor_rays(cam: CameraModel, stitch: DualFisheye | None, seed: int, n: int) -> tuple:
+    """The sensor plugin at a random pose, sampled at n random film positions:
+    (world_from_cam, u, v, rays, weights)."""
     import mitsuba as mi
 
     from sim.sensors import register, set_pose
 
-    plugin = register(cam)
     scene = mi.load_dict(
         {
             "type": "scene",
             "sensor": {
-                "type": plugin,
+                "type": register(cam, stitch),
                 "shutter_open": 0.0,
                 "shutter_close": 1.0,
                 "film": {"type": "hdrfilm", "width": cam.width, "height": cam.height},
@@ -81,15 +81,20 @@ def test_mitsuba_sensor_rays_match_pycolmap(variant, cam):
         }
     )
     params = mi.traverse(scene)
-    rng = np.random.default_rng(2)
+    rng = np.random.default_rng(seed)
     pose = random_pose(rng)
     set_pose(params, "sensor", pose, pose)
     params.update()
-    n = 3000
     u, v = rng.uniform(0, cam.width, n), rng.uniform(0, cam.height, n)
     ray, weight = scene.sensors()[0].sample_ray(
         mi.Float(0.5), mi.Float(0.5), mi.Point2f(u / cam.width, v / cam.height), mi.Point2f(0.5)
     )
+    return pose, u, v, ray, weight
+
+
+@pytest.mark.parametrize("cam", CAMERAS, ids=lambda c: c.model)
+def test_mitsuba_sensor_rays_match_pycolmap(variant, cam):
+    pose, u, v, ray, weight = sensor_rays(cam, None, seed=2, n=3000)
     d_world = np.array(ray.d).reshape(3, -1).T
     origin = np.array(ray.o).reshape(3, -1).T
     d_cam = d_world @ pose[:3, :3]
@@ -199,33 +204,8 @@ def test_the_lenses_cross_fade_across_the_blend_band():
 
 
 def test_the_stitched_sensor_looks_from_the_lens_that_shows_each_direction(variant):
-    import mitsuba as mi
-
-    from sim.sensors import register, set_pose
-
     cam = CAMERAS[2]
-    plugin = register(cam, STITCHED)
-    scene = mi.load_dict(
-        {
-            "type": "scene",
-            "sensor": {
-                "type": plugin,
-                "shutter_open": 0.0,
-                "shutter_close": 1.0,
-                "film": {"type": "hdrfilm", "width": cam.width, "height": cam.height},
-            },
-        }
-    )
-    params = mi.traverse(scene)
-    rng = np.random.default_rng(6)
-    pose = random_pose(rng)
-    set_pose(params, "sensor", pose, pose)
-    params.update()
-    n = 20000
-    u, v = rng.uniform(0, cam.width, n), rng.uniform(0, cam.height, n)
-    ray, _ = scene.sensors()[0].sample_ray(
-        mi.Float(0.5), mi.Float(0.5), mi.Point2f(u / cam.width, v / cam.height), mi.Point2f(0.5)
-    )
+    pose, u, v, ray, _ = sensor_rays(cam, STITCHED, seed=6, n=20000)
     origin = (np.array(ray.o).reshape(3, -1).T - pose[:3, 3]) @ pose[:3, :3]
     d = np.array(ray.d).reshape(3, -1).T @ pose[:3, :3]
     ideal = np.stack(unproject(cam, u, v)[:3], 1)
