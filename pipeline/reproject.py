@@ -31,7 +31,7 @@ from formats.layout import DATASET, RUN
 from formats.names import frame_names
 from formats.observed import read_camera, read_inspection
 
-from .equirect import equirect_pixels
+from .equirect import equirect_to_views, pinhole, remap_tables, view_maps
 from .stage import Observed, Produced, StageConf
 
 log = logging.getLogger(__name__)
@@ -145,50 +145,6 @@ def nine_views(conf: dict[str, Any]) -> dict[str, tuple[np.ndarray, float]]:
 def view_size(conf: Conf, pano: pycolmap.Camera) -> int:
     """Views at the panorama's pixel density: a 90° view spans a quarter of its width."""
     return pano.width // 4 if conf.size == "auto" else int(conf.size)
-
-
-def pinhole(size: int, fov_deg: float) -> pycolmap.Camera:
-    f = size / 2 / math.tan(math.radians(fov_deg) / 2)
-    return pycolmap.Camera(
-        model="PINHOLE", width=size, height=size, params=[f, f, size / 2, size / 2]
-    )
-
-
-def view_maps(
-    pano: pycolmap.Camera, view: pycolmap.Camera, view_from_cam: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """cv2.remap tables (float32): for each view pixel, where it lies in the panorama."""
-    v, u = np.mgrid[0 : view.height, 0 : view.width] + 0.5
-    rays = view.cam_from_img(np.stack([u.ravel(), v.ravel()], 1))  # normalised (x, y)
-    dirs = np.c_[rays, np.ones(len(rays))] @ view_from_cam  # into the panorama camera
-    uv = equirect_pixels(pano, dirs)
-    # cv2.remap samples pixel centres at integers: shift by half a pixel.
-    mx = (uv[:, 0] - 0.5).reshape(view.height, view.width).astype(np.float32)
-    my = (uv[:, 1] - 0.5).reshape(view.height, view.width).astype(np.float32)
-    return mx, my
-
-
-PAD = 2  # columns wrapped around the seam on either side before remapping
-
-
-def remap_tables(maps: dict[str, tuple[np.ndarray, np.ndarray]]) -> dict[str, tuple]:
-    """The float maps as OpenCV's fixed-point tables (1/32 px), shifted for the padding:
-    about twice as fast to apply."""
-    import cv2
-
-    return {n: cv2.convertMaps(mx + PAD, my, cv2.CV_16SC2) for n, (mx, my) in maps.items()}
-
-
-def equirect_to_views(image: np.ndarray, tables: dict[str, tuple]) -> dict[str, np.ndarray]:
-    """The views of one panorama (tables from remap_tables); columns wrap around the
-    seam, rows clamp at the poles."""
-    import cv2
-
-    wrapped = cv2.copyMakeBorder(image, 0, 0, PAD, PAD, cv2.BORDER_WRAP)
-    return {
-        name: cv2.remap(wrapped, xy, frac, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        for name, (xy, frac) in tables.items()
-    }
 
 
 def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:

@@ -6,15 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pycolmap
 
-from pipeline.reproject import (
-    confs,
-    equirect_to_views,
-    nine_views,
-    pinhole,
-    remap_tables,
-    resolve_scheme,
-    view_maps,
-)
+from pipeline.equirect import equirect_to_views, pinhole, remap_tables, view_maps
+from pipeline.reproject import confs, nine_views, resolve_scheme
 
 
 def test_equirect_to_nine_views_throughput(benchmark, per_second):

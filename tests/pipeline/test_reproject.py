@@ -8,16 +8,8 @@ import numpy as np
 import pycolmap
 import pytest
 
-from pipeline.reproject import (
-    confs,
-    equirect_pixels,
-    equirect_to_views,
-    nine_views,
-    pinhole,
-    remap_tables,
-    resolve_scheme,
-    view_maps,
-)
+from pipeline.equirect import equirect_pixels, equirect_to_views, pinhole, remap_tables, view_maps
+from pipeline.reproject import confs, nine_views, resolve_scheme
 
 SHAFT = resolve_scheme(confs["paper"], "transverse", "rope")  # 000's shaft camera
 PANO = pycolmap.Camera(model="EQUIRECTANGULAR", width=1024, height=512, params=[1024, 512])

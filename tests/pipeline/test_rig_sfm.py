@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.reproject import confs, nine_views, pinhole, resolve_scheme
+from pipeline.equirect import pinhole
+from pipeline.reproject import confs, nine_views, resolve_scheme
 from pipeline.rig_sfm import rig_config, split_view_name
 
 
