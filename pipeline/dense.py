@@ -12,9 +12,10 @@ size (from inspection.json). Each depth map, its colour and its rectified camera
 from __future__ import annotations
 
 import logging
+import math
 import shutil
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field
@@ -23,11 +24,20 @@ from formats.errors import InputError
 from formats.files import read_json_object, write_json, write_npy
 from formats.images import read_png, write_png
 from formats.layout import DATASET, RUN
-from formats.observed import read_inspection
+from formats.observed import read_camera, read_inspection
 
 from .colmap_model import poses_by_name, read_model
+from .equirect import equirect_to_views, remap_tables, view_maps
 from .stage import Observed, Produced, StageConf
-from .stereo import baseline_angle_deg, pair_depth, rect_extrinsic
+from .stereo import (
+    RectifiedPair,
+    baseline_angle_deg,
+    pair_depth,
+    rect_extrinsic,
+    rectified_depth,
+    ring_rotations,
+    static_pixels,
+)
 
 log = logging.getLogger(__name__)
 
@@ -37,8 +47,11 @@ INPUTS = {
     "views": Produced("views"),
     "sparse": Produced(RUN.sparse),
     "inspection": Observed(DATASET.inspection),
+    "frames": Produced(RUN.frames),
+    "camera": Produced(RUN.camera),
 }
 OUTPUTS = ("dense",)
+MASK_FRAMES = 40  # panoramas the parts riding with the camera are found from
 
 
 class Conf(StageConf):
@@ -47,7 +60,13 @@ class Conf(StageConf):
     depth_sizes: the depths kept; block: SGBM's block size. subpixel_rounds: rounds of
     stereo.refine_disparity after SGBM (0: SGBM's own sub-pixel step); it fixes SGBM's
     pull to integers on a clean slanted plane (tests), but on rendered brick-well it made
-    the mesh worse (render noise and video compression outweigh the bias there)."""
+    the mesh worse (render noise and video compression outweigh the bias there).
+    views: "reprojected" matches the reproject stage's views; "ring" cuts `ring_views`
+    views square to each baseline, turned about it in equal steps, straight from the two
+    panoramas (already rectified, one resampling), `ring_fov_deg` wide around the path
+    and `ring_along_deg` along it (default: as wide), with what rides with the camera
+    (`stereo.static_pixels`: a crawler's body) masked out; views that are mostly mask
+    (`ring_min_valid`) are skipped."""
 
     baseline_sizes: float = Field(0.08, gt=0)
     max_baseline_sizes: float = Field(0.25, gt=0)
@@ -55,9 +74,15 @@ class Conf(StageConf):
     depth_sizes: tuple[float, float] = (0.2, 2.0)
     block: int = Field(5, ge=1)
     subpixel_rounds: int = Field(0, ge=0)
+    views: Literal["reprojected", "ring"] = "reprojected"
+    ring_views: int = Field(8, ge=1)
+    ring_fov_deg: float = Field(90.0, gt=0, lt=180)
+    ring_along_deg: float | None = Field(None, gt=0, lt=180)
+    ring_min_valid: float = Field(0.2, ge=0, le=1)
+    ring_partners: int = Field(1, ge=1)
 
 
-confs = {"sgbm": Conf()}
+confs = {"sgbm": Conf(), "sgbm-ring": Conf(views="ring")}
 
 
 def view_pose(world_from_pano: np.ndarray, cam_from_rig: np.ndarray) -> np.ndarray:
@@ -67,16 +92,18 @@ def view_pose(world_from_pano: np.ndarray, cam_from_rig: np.ndarray) -> np.ndarr
     return m
 
 
-def partners(poses: dict[str, np.ndarray], min_b: float, max_b: float) -> list[tuple[str, str]]:
-    """(frame, partner): the first later panorama at least min_b away, if within max_b."""
+def partners(
+    poses: dict[str, np.ndarray], min_b: float, max_b: float, count: int = 1
+) -> list[tuple[str, str]]:
+    """(frame, partner): the first `count` later panoramas at least min_b away, those
+    within max_b."""
     names = list(poses)
     centres = np.array([poses[n][:3, 3] for n in names])
     out = []
     for i, name in enumerate(names):
         d = np.linalg.norm(centres[i + 1 :] - centres[i], axis=1)
-        far = np.flatnonzero(d >= min_b)
-        if len(far) and d[far[0]] <= max_b:
-            out.append((name, names[i + 1 + far[0]]))
+        far = np.flatnonzero(d >= min_b)[:count]
+        out += [(name, names[i + 1 + j]) for j in far if d[j] <= max_b]
     return out
 
 
@@ -102,31 +129,16 @@ def intrinsics(camera: dict[str, Any]) -> np.ndarray:
 def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     dense = Path(out_dir) / "dense"
     size = read_inspection(inputs["inspection"]).size
-    views = read_json_object(inputs["views_json"], "the reproject stage's views.json")["views"]
     poses = poses_by_name(read_model(inputs["sparse"]))
-    jobs = stereo_jobs(poses, views, conf, size)
-    if not jobs:
-        raise InputError(
-            f"{inputs['sparse']}: no pair of panoramas {conf.baseline_sizes}-"
-            f"{conf.max_baseline_sizes} pipe sizes apart with a view across the baseline"
-        )
-    shutil.rmtree(dense, ignore_errors=True)
-    (dense / "depth").mkdir(parents=True)
     z_range = (conf.depth_sizes[0] * size, conf.depth_sizes[1] * size)
-    records, views_dir = [], inputs["views"]
-    for a, b, view in jobs:
-        cam_from_rig = views[view]["cam_from_rig_rotation"]
-        depth, colour, pair = pair_depth(
-            read_png(views_dir / view / a),
-            read_png(views_dir / view / b),
-            intrinsics(views[view]["camera"]),
-            view_pose(poses[a], cam_from_rig),
-            view_pose(poses[b], cam_from_rig),
-            z_range,
-            conf.block,
-            conf.subpixel_rounds,
-        )
-        stem = f"{Path(a).stem}-{view}"
+    depths = ring_depths if conf.views == "ring" else view_depths
+    records = []
+    for n, (stem, a, b, view, depth, colour, pair) in enumerate(
+        depths(conf, inputs, poses, size, z_range)
+    ):
+        if n == 0:  # the inputs are good: an earlier run's depth maps can go
+            shutil.rmtree(dense, ignore_errors=True)
+            (dense / "depth").mkdir(parents=True)
         write_npy(dense / "depth" / f"{stem}.npy", depth)
         write_png(dense / "depth" / f"{stem}.png", colour)
         records.append(
@@ -141,10 +153,101 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
                 "rect_from_world": rect_extrinsic(pair).tolist(),
             }
         )
+    if not records:
+        raise InputError(
+            f"{inputs['sparse']}: no pair of panoramas {conf.baseline_sizes}-"
+            f"{conf.max_baseline_sizes} pipe sizes apart with a view across the baseline"
+        )
     valid = float(np.mean([r["valid_fraction"] for r in records]))
     write_json(
         dense / "depths.json",
-        {"path": "cpu-sgbm", "z_range_m": list(z_range), "depths": records},
+        {"path": "cpu-sgbm", "z_range_m": list(z_range), "views": conf.views, "depths": records},
     )
     log.info("dense: %d depth maps, %.0f %% of pixels with depth", len(records), 100 * valid)
     return dense
+
+
+def view_depths(conf: Conf, inputs: dict[str, Path], poses: dict, size: float, z_range):
+    """(stem, frame, partner, view, depth, colour, pair) of the reproject stage's views."""
+    views = read_json_object(inputs["views_json"], "the reproject stage's views.json")["views"]
+    for a, b, view in stereo_jobs(poses, views, conf, size):
+        cam_from_rig = views[view]["cam_from_rig_rotation"]
+        depth, colour, pair = pair_depth(
+            read_png(inputs["views"] / view / a),
+            read_png(inputs["views"] / view / b),
+            intrinsics(views[view]["camera"]),
+            view_pose(poses[a], cam_from_rig),
+            view_pose(poses[b], cam_from_rig),
+            z_range,
+            conf.block,
+            conf.subpixel_rounds,
+        )
+        yield f"{Path(a).stem}-{view}", a, b, view, depth, colour, pair
+
+
+def ring_depths(conf: Conf, inputs: dict[str, Path], poses: dict, size: float, z_range):
+    """(stem, frame, partner, view, depth, colour, pair) of rings of views cut straight
+    from the panoramas, square to each baseline (Conf.views = "ring")."""
+    pano = read_camera(inputs["camera"])
+    frames = Path(inputs["frames"])
+    names = list(poses)
+    sample = names[:: max(1, len(names) // MASK_FRAMES)]
+    still = static_pixels([read_png(frames / n) for n in sample])
+    log.info("dense: %.1f %% of the panorama rides with the camera", 100 * still.mean())
+    pairs = partners(
+        poses, conf.baseline_sizes * size, conf.max_baseline_sizes * size, conf.ring_partners
+    )
+    for a, b in pairs:
+        images = read_png(frames / a), read_png(frames / b)
+        for k, depth, pair in ring_pair(conf, pano, images, (poses[a], poses[b]), still, z_range):
+            yield f"{Path(a).stem}-{Path(b).stem}-ring{k}", a, b, f"ring{k}", depth, pair.left, pair
+
+
+def ring_pair(conf: Conf, pano, images, poses, still: np.ndarray, z_range):
+    """(k, depth, pair) of the ring views of two panoramas (world_from_cam poses), the
+    views that are mostly `still` (what rides with the camera) left out."""
+    cam = ring_camera(pano, conf.ring_along_deg or conf.ring_fov_deg, conf.ring_fov_deg)
+    w, h = cam.width, cam.height  # pixel centres at integers below (OpenCV, Open3D)
+    K = np.array([[cam.params[0], 0, w / 2 - 0.5], [0, cam.params[1], h / 2 - 0.5], [0, 0, 1.0]])
+    (ra, ca), (rb, cb) = ((p[:3, :3], p[:3, 3]) for p in poses)
+    stacked = [np.dstack([img, still.astype(np.uint8) * 255]) for img in images]
+    for k, rect in enumerate(ring_rotations(cb - ca, ring_reference(ra, cb - ca), conf.ring_views)):
+        left, right = (
+            equirect_to_views(img, remap_tables({"v": view_maps(pano, cam, rect.T @ r)}))["v"]
+            for img, r in zip(stacked, (ra, rb), strict=True)
+        )
+        valid = left[..., 3] < 128
+        if valid.mean() < conf.ring_min_valid:
+            continue
+        pair = RectifiedPair(
+            np.ascontiguousarray(left[..., :3]),
+            np.ascontiguousarray(right[..., :3]),
+            valid,
+            K,
+            rect,
+            ca,
+            float(np.linalg.norm(cb - ca)),
+        )
+        yield k, rectified_depth(pair, z_range, conf.block, conf.subpixel_rounds), pair
+
+
+def ring_camera(pano, along_deg: float, around_deg: float):
+    """A ring view's PINHOLE camera at the panorama's pixel density (a 90° view is a
+    quarter of its width): `along_deg` across its x (the baseline), `around_deg` its y."""
+    import pycolmap
+
+    f = pano.width / 8
+    w, h = (round(2 * f * math.tan(math.radians(a) / 2)) for a in (along_deg, around_deg))
+    return pycolmap.Camera(model="PINHOLE", width=w, height=h, params=[f, f, w / 2, h / 2])
+
+
+def ring_reference(world_from_cam: np.ndarray, baseline: np.ndarray) -> np.ndarray:
+    """The direction the first ring view turns from: of the panorama camera's up (−y),
+    forward (z) and right (x), the one most square to the baseline (up for a camera
+    pushed along a pipe, forward for one lowered down a shaft). The ring then keeps the
+    camera's own views' directions, so a stitched 360° camera's seam (square to its
+    optical axis) runs along the epipolar lines of the views it crosses, where its
+    parallax leaves holes, not false depth."""
+    axes = [-world_from_cam[:, 1], world_from_cam[:, 2], world_from_cam[:, 0]]
+    b = baseline / np.linalg.norm(baseline)
+    return min(axes, key=lambda a: abs(a @ b))

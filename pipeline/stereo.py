@@ -75,6 +75,8 @@ def sgbm_disparity(
     """Disparity (px, float; NaN where none) of left against right by semi-global
     matching, with the left-right check and speckle filter."""
     n = int(np.ceil(max(16, d_max - d_min) / 16) * 16)
+    # OpenCV refuses a search wider than the image leaves room for.
+    n = max(16, min(n, (left.shape[1] - d_min - block // 2 - 1) // 16 * 16))
     grey = [cv2.cvtColor(x, cv2.COLOR_RGB2GRAY) if x.ndim == 3 else x for x in (left, right)]
     sgbm = cv2.StereoSGBM_create(
         minDisparity=int(d_min),
@@ -171,6 +173,13 @@ def pair_depth(
 ) -> tuple[np.ndarray, np.ndarray, RectifiedPair]:
     """Depth (m, 0 = none) and colour of the rectified left view, and the pair."""
     pair = rectify(img1, img2, K, world_from_cam1, world_from_cam2)
+    return rectified_depth(pair, z_range, block, subpixel_rounds), pair.left, pair
+
+
+def rectified_depth(
+    pair: RectifiedPair, z_range: tuple[float, float], block: int = 5, subpixel_rounds: int = 2
+) -> np.ndarray:
+    """Depth (m, 0 = none) of a rectified pair's left view, within z_range."""
     d_min, d_max = disparity_range(pair.K[0, 0], pair.baseline, *z_range)
     disp = sgbm_disparity(pair.left, pair.right, d_min, d_max, block)
     if subpixel_rounds:
@@ -178,7 +187,54 @@ def pair_depth(
     depth = depth_from_disparity(disp, pair.K[0, 0], pair.baseline)
     depth[~pair.valid] = 0
     depth[(depth < z_range[0]) | (depth > z_range[1])] = 0
-    return depth, pair.left, pair
+    return depth
+
+
+def ring_rotations(baseline: np.ndarray, up: np.ndarray, count: int) -> list[np.ndarray]:
+    """world_from_rect of `count` rectified cameras square to the baseline (x along it, as
+    rectifying_rotation has it), their optical axes turned about it in equal steps from
+    `up` (made square to the baseline): a ring of views at the wall all round a pipe, for
+    any direction the probe moves."""
+    x = baseline / np.linalg.norm(baseline)
+    u = up - (up @ x) * x
+    u /= np.linalg.norm(u)
+    side = np.cross(x, u)
+    out = []
+    for k in range(count):
+        phi = 2 * np.pi * k / count
+        z = np.cos(phi) * u + np.sin(phi) * side
+        out.append(np.stack([x, np.cross(z, x), z], axis=1))
+    return out
+
+
+def static_pixels(
+    frames: list[np.ndarray], ratio: float = 0.2, least_area: float = 0.01
+) -> np.ndarray:
+    """Pixels of a moving camera's frames that do not change: what rides with the camera
+    (a crawler's body, a pole, a rope). The median absolute difference of consecutive
+    (blurred, grey) frames is below `ratio` of its median over the image; of those, the
+    regions of at least `least_area` of the image are kept, closed and widened by a few
+    pixels. A plain wall passing by changes too little as well, but only in patches;
+    regions that small are left out."""
+    grey = [
+        cv2.GaussianBlur(
+            (cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) if f.ndim == 3 else f).astype(np.float32),
+            (0, 0),
+            2,
+        )
+        for f in frames
+    ]
+    if len(grey) < 3:
+        return np.zeros(frames[0].shape[:2], bool)
+    change = np.median(np.abs(np.diff(np.stack(grey), axis=0)), axis=0)
+    still = (change < ratio * np.median(change)).astype(np.uint8)
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
+    still = cv2.morphologyEx(still, cv2.MORPH_OPEN, kernel)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(still, connectivity=8)
+    big = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= least_area * still.size)
+    keep = np.isin(labels, big[big > 0]).astype(np.uint8)
+    keep = cv2.morphologyEx(keep, cv2.MORPH_CLOSE, kernel)
+    return cv2.dilate(keep, kernel, iterations=1) > 0
 
 
 def rect_extrinsic(pair: RectifiedPair) -> np.ndarray:

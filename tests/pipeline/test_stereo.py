@@ -13,6 +13,7 @@ from pipeline.stereo import (
     rectifying_rotation,
     refine_disparity,
     sgbm_disparity,
+    static_pixels,
 )
 
 SIZE = 160
@@ -54,16 +55,12 @@ def render_plane(world_from_cam: np.ndarray) -> np.ndarray:
 
 
 def depth_points(depth: np.ndarray, pair) -> np.ndarray:
-    """World points of a rectified depth map."""
+    """World points of a rectified depth map, pixel centres at integers as the fusion
+    (Open3D) has them."""
     v, u = np.nonzero(depth > 0)
     z = depth[v, u]
     pts_rect = np.stack(
-        [
-            (u + 0.5 - pair.K[0, 2]) / pair.K[0, 0] * z,
-            (v + 0.5 - pair.K[1, 2]) / pair.K[1, 1] * z,
-            z,
-        ],
-        1,
+        [(u - pair.K[0, 2]) / pair.K[0, 0] * z, (v - pair.K[1, 2]) / pair.K[1, 1] * z, z], 1
     )
     e = rect_extrinsic(pair)
     return (pts_rect - e[:3, 3]) @ e[:3, :3]
@@ -129,3 +126,79 @@ def test_stereo_jobs_take_the_views_across_the_baseline():
     jobs = stereo_jobs(poses, views, conf, 1.0)
     assert {v for _, _, v in jobs} == {"front"}  # the down view looks along the motion
     assert len(jobs) == 3
+
+
+PIPE_R = 0.3  # a textured round pipe along the world x axis
+
+
+def pipe_panorama(world_from_cam: np.ndarray, width: int = 1024) -> np.ndarray:
+    """The equirectangular panorama (COLMAP's EQUIRECTANGULAR) of the inside of the pipe,
+    its wall textured by (s, arc length)."""
+    v, u = np.mgrid[0 : width // 2, 0:width] + 0.5
+    lon, lat = (u / width - 0.5) * 2 * np.pi, (v / (width // 2) - 0.5) * np.pi
+    dirs = np.stack([np.cos(lat) * np.sin(lon), np.sin(lat), np.cos(lat) * np.cos(lon)], -1)
+    rays = dirs @ world_from_cam[:3, :3].T
+    c = world_from_cam[:3, 3]
+    # |c_yz + t r_yz| = R, the root ahead of the camera.
+    a = (rays[..., 1:] ** 2).sum(-1)
+    b = 2 * (rays[..., 1:] * c[1:]).sum(-1)
+    t = (-b + np.sqrt(b * b - 4 * a * ((c[1:] ** 2).sum() - PIPE_R**2))) / (2 * a)
+    hit = c + t[..., None] * rays
+    arc = PIPE_R * np.arctan2(hit[..., 2], hit[..., 1])
+    grey = texture(hit[..., 0].astype(np.float32) - 1.0, arc.astype(np.float32) * 1.4)
+    return np.repeat(grey[..., None], 3, axis=2)
+
+
+def test_a_ring_of_views_finds_the_pipe_wall_all_round_and_leaves_out_the_mask():
+    import pycolmap
+
+    from pipeline.dense import Conf, ring_pair
+
+    # The panorama camera looks along the pipe (its z = world x), its y down (world -z).
+    rot = np.stack([[0, -1.0, 0], [0, 0, -1.0], [1.0, 0, 0]], axis=1)
+    poses = look(np.zeros(3), rot), look(np.array([0.05, 0.01, 0]), rot)
+    pano = pycolmap.Camera(model="EQUIRECTANGULAR", width=1024, height=512, params=[1024, 512])
+    images = [pipe_panorama(p) for p in poses]
+    still = np.zeros((512, 1024), bool)
+    still[340:] = True  # a crawler's body: all below 29.5° under the horizon
+    # Sub-pixel refinement, so that SGBM's pull to integers on the slanted wall does not
+    # hide an error of the views' geometry.
+    conf = Conf(views="ring", ring_views=8, subpixel_rounds=2)
+    rings = ring_pair(conf, pano, images, poses, still, (0.1, 1.0))
+    found = {k: (depth, pair) for k, depth, pair in rings}
+    assert set(found) == set(range(8)) - {4}  # the view straight down is all crawler
+    for k, (depth, pair) in found.items():
+        assert np.allclose(pair.world_from_rect[:, 0], [0.98058068, 0.19611614, 0])  # baseline
+        assert (depth > 0).sum() > 0.5 * pair.valid.sum(), k  # most of what is not mask
+        pts = depth_points(depth, pair)
+        err = np.hypot(pts[:, 1], pts[:, 2]) - PIPE_R
+        assert abs(np.median(err)) < 0.001 and np.percentile(np.abs(err), 90) < 0.01, k
+    # Nothing from the crawler's part of the views pitched down beside it.
+    for k in (3, 5):
+        pts = depth_points(*found[k])
+        below = np.degrees(np.arcsin(-pts[:, 2] / np.linalg.norm(pts, axis=1)))
+        assert below.max() < 30 and below.max() > 20
+
+
+def test_static_pixels_are_what_rides_with_the_camera_not_a_plain_patch_of_wall():
+    rng = np.random.default_rng(5)
+    wall = (rng.random((120, 400)) * 255).astype(np.float32)
+    wall[40:52, 100:112] = 128  # a plain patch of wall, 0.6 % of the frame
+    body = (rng.random((30, 200)) * 60).astype(np.uint8)  # the crawler, with its own grain
+    frames = []
+    for k in range(8):  # the wall passes 9 px a frame; the body stays, with sensor noise
+        frame = np.roll(wall, 9 * k, axis=1)[:, :200].astype(np.uint8)
+        noisy = body.astype(int) + rng.integers(-2, 3, body.shape)
+        frame[90:] = np.clip(noisy, 0, 255).astype(np.uint8)
+        frames.append(np.repeat(frame[..., None], 3, axis=2))
+    still = static_pixels(frames)
+    assert still[92:].mean() > 0.99  # the body (its rim widened by a few pixels)
+    assert not still[:80].any()  # the wall, its plain patch included
+
+
+def test_sgbm_searches_no_wider_than_a_narrow_view_allows():
+    # A view narrower than the disparities a near wall needs: OpenCV refuses such a search.
+    a, b = look(np.zeros(3)), look(np.array([0.1, 0, 0]))
+    left, right = render_plane(a)[:, :100], render_plane(b)[:, :100]
+    disp = sgbm_disparity(left, right, 2, 400)
+    assert disp.shape == left.shape[:2]
