@@ -38,7 +38,12 @@ class Conf(StageConf):
     needs to be kept. disparity_sigma_px: the stereo's
     disparity error; each depth map is fused only out to the depth where that error
     reaches the truncation, z = sqrt(truncation · f · baseline / σ), since farther depths
-    scatter beyond the band a TSDF averages over (None: to the dense stage's range)."""
+    scatter beyond the band a TSDF averages over (None: to the dense stage's range).
+    square_on_deg: the surface comes first from the depths within this angle of their
+    view's axis along the baseline (the view's x), where the wall is seen square on; the
+    depths seen more obliquely, foreshortened (and, from a stitched 360° camera, shifted
+    along the baseline by the seam's parallax), only fill where that surface has none
+    within `fill_voxels` (None: every depth alike)."""
 
     voxel_sizes: float = Field(0.004, gt=0)
     trunc_voxels: float = Field(4, gt=0)
@@ -49,6 +54,8 @@ class Conf(StageConf):
     # puts single views' depths off the wall); precision is 0.004-0.08 lower.
     min_weight: float = Field(1.0, ge=0)
     disparity_sigma_px: float | None = Field(0.5, gt=0)
+    square_on_deg: float | None = Field(None, gt=0, lt=90)
+    fill_voxels: float = Field(8.0, gt=0)
 
 
 # Open3D's CPU marching cubes indexes the grid's voxels in 32 bits: with more blocks than
@@ -56,7 +63,12 @@ class Conf(StageConf):
 _MAX_VOXELS = 2**31 // 12
 
 
-confs = {"tsdf": Conf()}
+confs = {
+    "tsdf": Conf(),
+    # With the dense stage's ring of views (90° along the path): the oblique parts fill
+    # holes only, 8 voxels (twice the truncation) clear of the square-on surface.
+    "tsdf-square-on-first": Conf(square_on_deg=30.0, fill_voxels=8.0),
+}
 
 
 def new_grid(voxel: float, block_resolution: int, block_count: int):
@@ -121,8 +133,16 @@ def trusted_depth(conf: Conf, voxel: float, focal_px: float, baseline_m: float) 
     return math.sqrt(conf.trunc_voxels * voxel * focal_px * baseline_m / conf.disparity_sigma_px)
 
 
-def fuse_depths(records: list[dict], depth_dir: Path, conf: Conf, size: float, depth_max: float):
-    """The TSDF grid of every depth map in `records` (depths.json entries)."""
+def fuse_depths(
+    records: list[dict],
+    depth_dir: Path,
+    conf: Conf,
+    size: float,
+    depth_max: float,
+    within_deg: float | None = None,
+):
+    """The TSDF grid of every depth map in `records` (depths.json entries); with
+    `within_deg`, of their depths within that angle of the view's axis along x only."""
     voxel = conf.voxel_sizes * size
     # A first reservation; `integrate` grows it as the depth maps need.
     grid = new_grid(voxel, conf.block_resolution, 50000)
@@ -130,6 +150,11 @@ def fuse_depths(records: list[dict], depth_dir: Path, conf: Conf, size: float, d
         depth = np.load(depth_dir / f"{r['name']}.npy")
         colour = read_png(depth_dir / f"{r['name']}.png")
         K = np.array(r["intrinsic"])
+        if within_deg is not None:
+            off = np.abs(np.arange(depth.shape[1]) - K[0, 2]) > K[0, 0] * math.tan(
+                math.radians(within_deg)
+            )
+            depth = np.where(off[None, :], 0.0, depth).astype(np.float32)
         reach = trusted_depth(conf, voxel, float(K[0, 0]), float(r.get("baseline_m", math.inf)))
         integrate(
             grid,
@@ -149,6 +174,32 @@ def fuse_depths(records: list[dict], depth_dir: Path, conf: Conf, size: float, d
     return grid
 
 
+def surface(grid, min_weight: float):
+    """(mesh, surface points) of a grid, as Open3D legacy geometry."""
+    return (
+        grid.extract_triangle_mesh(weight_threshold=min_weight).to_legacy(),
+        grid.extract_point_cloud(weight_threshold=min_weight).to_legacy(),
+    )
+
+
+def fill_from(first, rest, gap: float):
+    """`first` (mesh, points) with what of `rest` lies farther than `gap` from its
+    vertices: the triangles (by centroid) and points of `rest` where `first` has none."""
+    from scipy.spatial import cKDTree
+
+    mesh, cloud = first
+    extra_mesh, extra_cloud = rest
+    if len(mesh.vertices) == 0:
+        return rest
+    tree = cKDTree(np.asarray(mesh.vertices))
+    v, t = np.asarray(extra_mesh.vertices), np.asarray(extra_mesh.triangles)
+    near = tree.query(v[t].mean(axis=1), distance_upper_bound=gap)[0] < gap
+    extra_mesh.remove_triangles_by_mask(near)
+    extra_mesh.remove_unreferenced_vertices()
+    far = tree.query(np.asarray(extra_cloud.points), distance_upper_bound=gap)[0] >= gap
+    return mesh + extra_mesh, cloud + extra_cloud.select_by_index(np.flatnonzero(far))
+
+
 def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     out_dir = Path(out_dir)
     mesh_path = out_dir / RUN.mesh
@@ -158,9 +209,12 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     records = [r for r in info["depths"] if r["valid_fraction"] > 0]
     if not records:
         raise InputError(f"{dense}/depths.json: no depth map holds any depth; nothing to fuse")
-    grid = fuse_depths(records, Path(dense) / "depth", conf, size, info["z_range_m"][1])
-    mesh = grid.extract_triangle_mesh(weight_threshold=conf.min_weight).to_legacy()
-    cloud = grid.extract_point_cloud(weight_threshold=conf.min_weight).to_legacy()
+    fuse_args = (records, Path(dense) / "depth", conf, size, info["z_range_m"][1])
+    mesh, cloud = surface(fuse_depths(*fuse_args), conf.min_weight)
+    if conf.square_on_deg is not None:
+        square_on = surface(fuse_depths(*fuse_args, conf.square_on_deg), conf.min_weight)
+        gap = conf.fill_voxels * conf.voxel_sizes * size
+        mesh, cloud = fill_from(square_on, (mesh, cloud), gap)
     if len(mesh.triangles) == 0:
         raise InputError(f"{dense}: the fused depth maps gave no surface (too few agree)")
     write_open3d(mesh_path, mesh)
@@ -172,6 +226,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
             "path": info.get("path", "cpu-sgbm") + "+tsdf",
             "depth_maps": len(records),
             "voxel_m": conf.voxel_sizes * size,
+            "square_on_deg": conf.square_on_deg,
             "triangles": len(mesh.triangles),
             "points": len(cloud.points),
             "area_m2": area,

@@ -71,3 +71,36 @@ def test_a_depth_map_with_nothing_within_reach_adds_nothing():
     integrate(grid, np.full((200, 200), 5.0), colour, K, np.eye(4), 4.0, 3.0)
     integrate(grid, np.zeros((200, 200)), colour, K, np.eye(4), 4.0, 3.0)
     assert grid.hashmap().size() == 0
+
+
+def _plane(x1: float, z: float, step: float = 0.01):
+    """A flat grid mesh over x ∈ [0, x1], y ∈ [0, 1] at height z, and its vertices as
+    points."""
+    import open3d as o3d
+
+    xs, ys = np.arange(0, x1 + 1e-9, step), np.arange(0, 1 + 1e-9, step)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    v = np.c_[gx.ravel(), gy.ravel(), np.full(gx.size, z)]
+    n = len(ys)
+    i, j = np.meshgrid(np.arange(len(xs) - 1), np.arange(n - 1), indexing="ij")
+    a = (i * n + j).ravel()
+    tri = np.r_[np.c_[a, a + n, a + 1], np.c_[a + 1, a + n, a + n + 1]]
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(tri))
+    return mesh, o3d.geometry.PointCloud(o3d.utility.Vector3dVector(v))
+
+
+def test_oblique_depths_fill_only_where_the_square_on_surface_has_none():
+    from pipeline.fuse import fill_from
+
+    square_on = _plane(1.0, 0.0)  # the wall seen square on: x ≤ 1 m
+    everything = _plane(2.0, 0.004)  # all depths: 4 mm off, twice as far along x
+    mesh, cloud = fill_from(square_on, everything, gap=0.02)
+    v, t = np.asarray(mesh.vertices), np.asarray(mesh.triangles)
+    centroids = v[t].mean(axis=1)
+    # The square-on surface is kept whole; the rest only beyond it (and the gap).
+    on = centroids[:, 2] == 0.0
+    assert on.sum() == len(np.asarray(square_on[0].triangles))
+    assert (centroids[~on, 0] > 1.0 + 0.019).all() and centroids[~on, 0].min() < 1.03
+    assert mesh.get_surface_area() == pytest.approx(2.0 - 0.02, abs=0.02)
+    pts = np.asarray(cloud.points)
+    assert ((pts[:, 2] == 0.0) | (pts[:, 0] > 1.019)).all() and pts[:, 0].max() == 2.0
