@@ -51,3 +51,32 @@ def test_overlapping_views_of_one_panorama():
     assert ("front", "front-right") in pairs and ("front", "down") in pairs  # 45° apart; 120° view
     assert ("front", "right") not in pairs  # two 90° cube faces only share an edge
     assert len(pairs) == 16  # 8 between neighbouring horizontals, 8 with the widened view
+
+
+def test_each_direction_has_features_in_one_view_only():
+    import pycolmap
+
+    from pipeline.rig_sfm import nearest_view_masks
+
+    views = views_json_like()
+    masks = nearest_view_masks(views)
+    rng = np.random.default_rng(0)
+    dirs = rng.normal(size=(20000, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    claimed, seen = np.zeros(len(dirs), int), np.zeros(len(dirs), bool)
+    for name, v in views.items():
+        cam = pycolmap.Camera(**v["camera"])
+        rays = dirs @ np.array(v["cam_from_rig_rotation"]).T  # into the view
+        ahead = rays[:, 2] > 1e-6
+        uv = np.full((len(dirs), 2), -1.0)
+        uv[ahead] = cam.img_from_cam(rays[ahead])
+        inside = ahead & (uv >= 0).all(1) & (uv[:, 0] < cam.width) & (uv[:, 1] < cam.height)
+        px = uv[inside].astype(int)
+        hit = np.zeros(len(dirs), bool)
+        hit[np.flatnonzero(inside)] = masks[name][px[:, 1], px[:, 0]]
+        claimed += hit
+        seen |= inside
+    # Never twice from one centre, but at the pixels the borders between views cross.
+    assert claimed.max() <= 2 and (claimed == 2).mean() < 0.03
+    # Nearly every direction some view sees keeps its features in one of them.
+    assert (claimed[seen] >= 1).mean() > 0.98
