@@ -106,7 +106,8 @@ def integrate(
     depth_max: float,
 ) -> None:
     """One depth map (m, 0 = none) seen by a camera with rect_from_world `extrinsic`;
-    one with no depth inside `depth_max` adds nothing (Open3D would abort on it)."""
+    one with no depth inside `depth_max`, or whose depths touch no block, adds nothing
+    (Open3D would abort on it)."""
     import open3d as o3d
     import open3d.core as o3c
 
@@ -117,9 +118,15 @@ def integrate(
     c = o3d.t.geometry.Image(o3c.Tensor(np.ascontiguousarray(colour, np.float32) / 255.0))
     k = o3c.Tensor(np.asarray(K, np.float64))
     e = o3c.Tensor(np.asarray(extrinsic, np.float64))
-    blocks = grid.compute_unique_block_coordinates(
-        d, k, e, 1.0, float(depth_max), trunc_voxel_multiplier=float(trunc)
-    )
+    try:
+        blocks = grid.compute_unique_block_coordinates(
+            d, k, e, 1.0, float(depth_max), trunc_voxel_multiplier=float(trunc)
+        )
+    except RuntimeError as exc:
+        # A few depths on the image's border touch no block either (Open3D skips them).
+        if "No block is touched" not in str(exc):
+            raise
+        return
     reserve_blocks(grid, int(blocks.shape[0]))
     grid.integrate(
         blocks, d, c, k, k, e, 1.0, float(depth_max), trunc_voxel_multiplier=float(trunc)

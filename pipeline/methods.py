@@ -61,8 +61,8 @@ CALIBRATE = Step("calibrate", "auto")
 SCALE_AND_FIT = (Step("scale", "known-size"), Step("fit", "one-diameter"))
 
 
-def panoramic(views: str, source: str) -> Method:
-    """000's chain with a choice of perspective views."""
+def panoramic(views: str, source: str, dense: str = "sgbm", fuse: str = "tsdf") -> Method:
+    """000's chain with a choice of perspective views (and of views for dense stereo)."""
     return Method(
         source,
         (
@@ -71,8 +71,8 @@ def panoramic(views: str, source: str) -> Method:
             Step("reproject", views),
             Step("rig_sfm", "rig-sequential-incremental", REGISTERED),
             *SCALE_AND_FIT,
-            Step("dense", "sgbm"),
-            Step("fuse", "tsdf"),
+            Step("dense", dense),
+            Step("fuse", fuse),
         ),
     )
 
@@ -120,7 +120,11 @@ METHODS: dict[str, Method] = {
         "003 as it was: the same classic OpenCV SfM without the bundle adjustment",
     ),
     "panoramic": panoramic(
-        "paper", "000: 360° video → 9 views as a rigid rig → SfM → dense → mesh (Zhang et al.)"
+        "paper",
+        "000: 360° video → 9 views as a rigid rig → SfM → dense (a ring of views square to "
+        "the path) → mesh (Zhang et al.)",
+        dense="sgbm-ring",
+        fuse="tsdf-square-on-first",
     ),
     "panoramic-side-view": panoramic(
         "side-view", "000's CCTV-like baseline: one side-looking perspective view only"

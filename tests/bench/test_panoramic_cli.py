@@ -54,6 +54,11 @@ def test_panoramic_runs_every_stage_and_is_scored(panoramic_run):
     assert record["status"] == "complete", record.get("reason")
     assert set(record["timings_s"]) >= {"frames", "reproject", "sfm", "scale", "dense", "fuse"}
     assert record["dense"]["path"] == "cpu-sgbm+tsdf"
+    depths = json.loads((run / "dense" / "depths.json").read_text())
+    assert depths["views"] == "ring" and {d["view"] for d in depths["depths"]} <= {
+        f"ring{k}" for k in range(8)
+    }
+    assert json.loads((run / "mesh.json").read_text())["square_on_deg"] == 30.0
     views = json.loads((run / "views.json").read_text())
     assert len(views["views"]) == 9 and "up" not in views["views"]  # the rope's face dropped
     assert views["scheme"]["widen"] == "down"
@@ -80,6 +85,9 @@ def test_the_side_view_baseline_has_one_view(panoramic_run, tmp_path):
     )
     views = json.loads((out / "views.json").read_text())
     assert list(views["views"]) == ["front"]  # across the shaft
+    if (out / "dense" / "depths.json").is_file():  # its stereo uses that one view
+        depths = json.loads((out / "dense" / "depths.json").read_text())
+        assert depths["views"] == "reprojected"
     record = json.loads((out / "run.json").read_text())
     assert (result.returncode == 0) == (record["status"] == "complete")
 

@@ -70,6 +70,11 @@ def test_a_depth_map_with_nothing_within_reach_adds_nothing():
     colour = np.full((200, 200, 3), 128, np.uint8)
     integrate(grid, np.full((200, 200), 5.0), colour, K, np.eye(4), 4.0, 3.0)
     integrate(grid, np.zeros((200, 200)), colour, K, np.eye(4), 4.0, 3.0)
+    # Two depths on the border rows, as a ring view cut to its square-on part left one
+    # of pvc-drain's: Open3D touches no block with them and would abort.
+    edge = np.zeros((480, 480))
+    edge[3:5, 378] = 0.107
+    integrate(grid, edge, np.full((480, 480, 3), 128, np.uint8), K, np.eye(4), 4.0, 0.2)
     assert grid.hashmap().size() == 0
 
 
