@@ -42,7 +42,8 @@ OUTPUTS = (f"{RUN.sfm}/model", f"{RUN.sfm}/rig_model", RUN.sfm_record)
 
 
 class Conf(StageConf):
-    """overlap: panoramas ahead each view is matched with; expand_rig: match all views of
+    """overlap: panoramas ahead each view is matched with; quadratic_overlap: also those
+    2, 4, 8, … ahead (COLMAP's default, and pycolmap.panorama's); expand_rig: match all views of
     those panoramas with each other (COLMAP's expand_rig_images), not only the same view.
     peak_threshold: SIFT's DoG peak threshold (COLMAP: 0.0067); lower finds features on
     dim, low-contrast walls (cement) that the default leaves nearly bare.
@@ -56,6 +57,7 @@ class Conf(StageConf):
 
     mapper: Literal["incremental", "global"] = "incremental"
     overlap: int = Field(4, ge=1)
+    quadratic_overlap: bool = False
     expand_rig: bool = False
     max_features: int = Field(4096, ge=64)
     first_octave: int = Field(-1, ge=-1)
@@ -147,7 +149,7 @@ def _extract(
 def _match(conf: Conf, db: Path) -> None:
     pairing = pycolmap.SequentialPairingOptions()
     pairing.overlap = conf.overlap
-    pairing.quadratic_overlap = False
+    pairing.quadratic_overlap = conf.quadratic_overlap
     pairing.expand_rig_images = conf.expand_rig
     matching = pycolmap.FeatureMatchingOptions()
     matching.num_threads = held_to(-1)
