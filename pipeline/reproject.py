@@ -70,7 +70,8 @@ class Conf(StageConf):
     axial camera on a pole has it behind (drop back), on a crawler below (drop down), and
     looks along the pipe (widen front). only: one perspective instead of nine (the
     paper's CCTV-like baselines), looking at the wall ("side") or along the pipe
-    ("front")."""
+    ("front"). layout: 000's cube ("cube": nine views as above) or pycolmap.panorama's
+    twelve views at pitches −35°, 0° and 35° ("pitched", preset `pitched-12`)."""
 
     size: Literal["auto"] | int = "auto"
     fov_deg: float = Field(90.0, gt=0, lt=180)
@@ -78,12 +79,14 @@ class Conf(StageConf):
     widen: Literal["auto"] | Face | None = "auto"
     widen_deg: float = Field(120.0, gt=0, lt=180)
     only: Literal["side", "front"] | None = None
+    layout: Literal["cube", "pitched"] = "cube"
 
 
 confs = {
     "paper": Conf(),
     "side-view": Conf(only="side"),
     "front-view": Conf(only="front"),
+    "pitched-12": Conf(layout="pitched"),
 }
 
 
@@ -111,6 +114,9 @@ def resolve_scheme(conf: Conf, mount: str, platform: str) -> dict[str, Any]:
         face = along_pipe_face(mount) if conf.only == "front" else side_face(mount)
         out.update(views=[face], drop=None, widen=None)
         return out
+    if conf.layout == "pitched":  # pycolmap.panorama's layout drops and widens nothing
+        out.update(drop=None, widen=None)
+        return out
     drop, widen = platform_faces(mount, platform)
     if conf.drop == "auto":
         out["drop"] = drop
@@ -134,11 +140,35 @@ def nine_views(conf: dict[str, Any]) -> dict[str, tuple[np.ndarray, float]]:
     for key in ("drop", "widen"):
         if conf.get(key) is not None and conf[key] not in CUBE:
             raise InputError(f"reproject: {key} {conf[key]!r} is not one of {sorted(CUBE)}")
+    if conf.get("layout") == "pitched" and not conf.get("views"):
+        return pitched_views(conf["fov_deg"])
     names = conf.get("views") or [n for n in faces if n != conf["drop"]]
     out = {}
     for name in names:
         fov = conf["widen_deg"] if name == conf.get("widen") else conf["fov_deg"]
         out[name] = (view_rotation(*faces[name]), fov)
+    return out
+
+
+PITCHES_DEG = (-35.0, 0.0, 35.0)
+
+
+def pitched_views(fov_deg: float) -> dict[str, tuple[np.ndarray, float]]:
+    """pycolmap.panorama's overlapping layout: four views 90° apart at each pitch of
+    PITCHES_DEG (up is negative y), the upper row turned 45°; nothing dropped or widened.
+    For a camera lowered down a shaft the tilted rows look up and down it, where the wall
+    stays in view for more panoramas."""
+    out = {}
+    for pitch in PITCHES_DEG:
+        turn = 45.0 if pitch > 0 else 0.0
+        for k in range(4):
+            yaw, p = math.radians(90 * k + turn), math.radians(pitch)
+            forward = (math.cos(p) * math.sin(yaw), -math.sin(p), math.cos(p) * math.cos(yaw))
+            row = "level" if pitch == 0 else f"{'up' if pitch > 0 else 'down'}{abs(pitch):.0f}"
+            out[f"{row}-yaw{90 * k + turn:.0f}"] = (
+                view_rotation(forward, (0, 1, 0)),
+                fov_deg,
+            )
     return out
 
 

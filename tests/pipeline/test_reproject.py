@@ -128,3 +128,21 @@ def test_stage_writes_nine_views_per_panorama_and_refuses_other_cameras(tmp_path
     )
     with pytest.raises(InputError, match="2:1 EQUIRECTANGULAR"):
         reproject.main(conf, {**inputs, "camera": fisheye}, tmp_path / "run2")
+
+
+def test_the_pitched_layout_is_pycolmap_panoramas_twelve_views():
+    scheme = resolve_scheme(confs["pitched-12"], "transverse", "rope")
+    assert scheme["drop"] is None and scheme["widen"] is None
+    views = nine_views(scheme)
+    assert len(views) == 12
+    pitches, yaws = [], []
+    for rot, fov in views.values():
+        assert np.allclose(rot @ rot.T, np.eye(3)) and np.isclose(np.linalg.det(rot), 1.0)
+        assert fov == 90.0
+        x, y, z = rot[2]  # the view's axis in the panorama camera (y down)
+        pitches.append(round(math.degrees(math.asin(-y))))
+        yaws.append(round(math.degrees(math.atan2(x, z))) % 360)
+        assert rot[0] @ [0, 1, 0] == pytest.approx(0, abs=1e-12)  # no roll: x stays level
+    assert sorted(pitches) == [-35] * 4 + [0] * 4 + [35] * 4
+    assert sorted(y for y, p in zip(yaws, pitches) if p == 35) == [45, 135, 225, 315]
+    assert sorted(y for y, p in zip(yaws, pitches) if p == 0) == [0, 90, 180, 270]
