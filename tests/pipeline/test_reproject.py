@@ -144,5 +144,5 @@ def test_the_pitched_layout_is_pycolmap_panoramas_twelve_views():
         yaws.append(round(math.degrees(math.atan2(x, z))) % 360)
         assert rot[0] @ [0, 1, 0] == pytest.approx(0, abs=1e-12)  # no roll: x stays level
     assert sorted(pitches) == [-35] * 4 + [0] * 4 + [35] * 4
-    assert sorted(y for y, p in zip(yaws, pitches) if p == 35) == [45, 135, 225, 315]
-    assert sorted(y for y, p in zip(yaws, pitches) if p == 0) == [0, 90, 180, 270]
+    assert sorted(y for y, p in zip(yaws, pitches, strict=True) if p == 35) == [45, 135, 225, 315]
+    assert sorted(y for y, p in zip(yaws, pitches, strict=True) if p == 0) == [0, 90, 180, 270]
