@@ -66,7 +66,8 @@ class Conf(StageConf):
     panoramas (already rectified, one resampling), `ring_fov_deg` wide around the path
     and `ring_along_deg` along it (default: as wide), with what rides with the camera
     (`stereo.static_pixels`: a crawler's body) masked out; views that are mostly mask
-    (`ring_min_valid`) are skipped."""
+    (`ring_min_valid`) are skipped; each panorama is paired with its first
+    `ring_partners` partners (two did not help on cement-reducer: F 0.688 either way)."""
 
     baseline_sizes: float = Field(0.08, gt=0)
     max_baseline_sizes: float = Field(0.25, gt=0)

@@ -135,7 +135,8 @@ def view_rotation(forward, down) -> np.ndarray:
 
 def nine_views(conf: dict[str, Any]) -> dict[str, tuple[np.ndarray, float]]:
     """name → (view_from_cam rotation, field of view in degrees) of a resolved scheme
-    (see resolve_scheme): the nine views, or the one view of a baseline."""
+    (see resolve_scheme): the nine views, the one view of a baseline, or the twelve of
+    the pitched layout."""
     faces = {**CUBE, **TURNED}
     for key in ("drop", "widen"):
         if conf.get(key) is not None and conf[key] not in CUBE:
