@@ -207,6 +207,9 @@ def ring_rotations(baseline: np.ndarray, up: np.ndarray, count: int) -> list[np.
     return out
 
 
+STATIC_WIDTH = 2048  # the widest frame static_pixels looks at whole
+
+
 def static_pixels(
     frames: list[np.ndarray], ratio: float = 0.2, least_area: float = 0.01
 ) -> np.ndarray:
@@ -215,17 +218,25 @@ def static_pixels(
     (blurred, grey) frames is below `ratio` of its median over the image; of those, the
     regions of at least `least_area` of the image are kept, closed and widened by a few
     pixels. A plain wall passing by changes too little as well, but only in patches;
-    regions that small are left out."""
+    regions that small are left out. Frames wider than STATIC_WIDTH are looked at
+    halved (or less), and the mask is scaled back: 40 frames of 3840 × 1920 would
+    otherwise take some 4 GB."""
+    h, w = frames[0].shape[:2]
+    step = -(-w // STATIC_WIDTH)
     grey = [
         cv2.GaussianBlur(
-            (cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) if f.ndim == 3 else f).astype(np.float32),
+            cv2.resize(
+                (cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) if f.ndim == 3 else f).astype(np.float32),
+                (w // step, h // step),
+                interpolation=cv2.INTER_AREA,
+            ),
             (0, 0),
             2,
         )
         for f in frames
     ]
     if len(grey) < 3:
-        return np.zeros(frames[0].shape[:2], bool)
+        return np.zeros((h, w), bool)
     change = np.median(np.abs(np.diff(np.stack(grey), axis=0)), axis=0)
     still = (change < ratio * np.median(change)).astype(np.uint8)
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
@@ -233,8 +244,8 @@ def static_pixels(
     n, labels, stats, _ = cv2.connectedComponentsWithStats(still, connectivity=8)
     big = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= least_area * still.size)
     keep = np.isin(labels, big[big > 0]).astype(np.uint8)
-    keep = cv2.morphologyEx(keep, cv2.MORPH_CLOSE, kernel)
-    return cv2.dilate(keep, kernel, iterations=1) > 0
+    keep = cv2.dilate(cv2.morphologyEx(keep, cv2.MORPH_CLOSE, kernel), kernel, iterations=1)
+    return cv2.resize(keep, (w, h), interpolation=cv2.INTER_NEAREST) > 0
 
 
 def rect_extrinsic(pair: RectifiedPair) -> np.ndarray:

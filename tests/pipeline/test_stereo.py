@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -202,3 +203,17 @@ def test_sgbm_searches_no_wider_than_a_narrow_view_allows():
     left, right = render_plane(a)[:, :100], render_plane(b)[:, :100]
     disp = sgbm_disparity(left, right, 2, 400)
     assert disp.shape == left.shape[:2]
+
+
+def test_static_pixels_of_wide_frames_are_found_at_half_size_and_scaled_back():
+    rng = np.random.default_rng(6)
+    wall = (rng.random((60, 300)) * 255).astype(np.uint8)
+    frames = []
+    for k in range(6):  # a 2400-wide panorama: the wall passes, the body below stays
+        frame = np.roll(wall, 5 * k, axis=1)[:, :200]
+        frame[45:] = 20 + rng.integers(0, 3, (15, 200))
+        big = cv2.resize(frame, (2400, 720), interpolation=cv2.INTER_NEAREST)
+        frames.append(np.repeat(big[..., None], 3, axis=2))
+    still = static_pixels(frames)
+    assert still.shape == (720, 2400)
+    assert still[560:].mean() > 0.99 and not still[:500].any()
