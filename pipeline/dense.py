@@ -245,10 +245,10 @@ def ring_camera(pano, along_deg: float, around_deg: float):
 def ring_reference(world_from_cam: np.ndarray, baseline: np.ndarray) -> np.ndarray:
     """The direction the first ring view turns from: of the panorama camera's up (−y),
     forward (z) and right (x), the one most square to the baseline (up for a camera
-    pushed along a pipe, forward for one lowered down a shaft). The ring then keeps the
-    camera's own views' directions, so a stitched 360° camera's seam (square to its
-    optical axis) runs along the epipolar lines of the views it crosses, where its
-    parallax leaves holes, not false depth."""
+    pushed along a pipe, forward for one lowered down a shaft, whose up lies along the
+    baseline and would leave the ring's start ill-defined). The ring then keeps the
+    camera's own views' directions. On the stitched square well this did not change F
+    (0.769 against 0.766 starting from the up made square to the baseline)."""
     axes = [-world_from_cam[:, 1], world_from_cam[:, 2], world_from_cam[:, 0]]
     b = baseline / np.linalg.norm(baseline)
     return min(axes, key=lambda a: abs(a @ b))
