@@ -32,7 +32,7 @@ SAMPLER = "multijitter"  # at 4 spp about as clean as 16 spp of independent samp
 WATER_COLOUR_CLEAR = np.array([0.02, 0.025, 0.02])
 WATER_COLOUR_MUDDY = np.array([0.16, 0.12, 0.07])
 LASER_MIN_DEPTH = 3
-GUIDES = "albedo:albedo,normal:sh_normal"  # the aov integrator's outputs after RGB
+GUIDES = "albedo:albedo,normal:sh_normal"  # the guide pass's channels
 
 
 def _bitmap(data: np.ndarray) -> dict:
@@ -256,9 +256,14 @@ class MitsubaScene:
 
         self.model = model
         d = scene_dict(model)
-        self._denoise = model.spec.render.denoise != "none"
-        if self._denoise:  # the first hit's albedo and normal guide the denoiser
-            d["integrator"] = {"type": "aov", "aovs": GUIDES, "integrator": d["integrator"]}
+        # The first hit's albedo and normal guide the denoiser. They are rendered in a pass
+        # of their own with the radiance's seed and sample count: the same primary rays,
+        # so the same guides as the aov integrator wrapping the path tracer gives, at a
+        # tenth of the cost (wrapped, the radiance took twice as long: 4.3 s against 1.9 +
+        # 0.2 s for brick-well at 1920 × 960, 2 spp; bitwise the same images).
+        self._guides = None
+        if model.spec.render.denoise != "none":
+            self._guides = mi.load_dict({"type": "aov", "aovs": GUIDES})
         self._own_sensor = sensor is None
         if sensor is not None:
             d["sensor"] = sensor
@@ -325,8 +330,12 @@ class MitsubaScene:
         out = np.zeros((cam.height, cam.width, 3), np.float32)
         if self._lit:
             out = np.array(mi.render(self.scene, self.params, seed=seed, spp=spp), np.float32)
-            if self._denoise:  # channels: radiance, albedo, normal (GUIDES)
-                out = denoise_radiance(out[..., :3], out[..., 3:6], out[..., 6:9])
+            if self._guides is not None:  # channels: albedo, normal (GUIDES)
+                guides = mi.render(
+                    self.scene, self.params, integrator=self._guides, seed=seed, spp=spp
+                )
+                guides = np.array(guides, np.float32)
+                out = denoise_radiance(out, guides[..., 0:3], guides[..., 3:6])
         if self.laser_scene is not None:
             seed2 = seed + 1 if laser_seed is None else laser_seed
             img = mi.render(self.laser_scene, self.laser_params, seed=seed2, spp=spp)

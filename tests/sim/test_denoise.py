@@ -78,3 +78,30 @@ def test_a_denoiser_that_does_not_load_is_one_line_naming_the_option(tmp_path):
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and "render.denoise" in lines[0] and "pyoidn" in lines[0], lines
     assert not (tmp_path / "out").exists()
+
+
+def test_the_guide_pass_sees_what_the_wrapped_path_tracer_saw(variant):
+    """The guides are rendered in a pass of their own (twice as fast as the aov integrator
+    wrapping the path tracer); with the same seed and spp its rays are the same, so the
+    radiance and the guides are bitwise those of the wrapped integrator."""
+    import mitsuba as mi
+
+    from sim.mitsuba_scene import GUIDES, MitsubaScene
+    from sim.motion import frame_times
+    from sim.scene import build_scene_model
+    from sim.spec import load_spec
+
+    changes = {"render.denoise": "oidn"}
+    spec = load_spec("tiny", resolution=(96, 96), spp=4, frames=3, changes=changes)
+    model = build_scene_model(spec)
+    t = frame_times(spec)[1]
+    pose = model.trajectory.world_from_cam(np.array([t]))[0]
+    scene = MitsubaScene(model)
+    scene.set_frame(pose, pose, pose, float(model.trajectory.s(t)))
+    wrapped = mi.load_dict({"type": "aov", "aovs": GUIDES, "integrator": scene.scene.integrator()})
+    both = np.array(mi.render(scene.scene, scene.params, integrator=wrapped, seed=5, spp=4))
+    radiance = np.array(mi.render(scene.scene, scene.params, seed=5, spp=4))
+    guides = np.array(mi.render(scene.scene, scene.params, integrator=scene._guides, seed=5, spp=4))
+    assert guides.shape[-1] == 6 and np.abs(guides[..., 3:]).max() > 0.5  # unit normals
+    assert np.array_equal(both[..., :3], radiance)
+    assert np.array_equal(both[..., 3:], guides)
