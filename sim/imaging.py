@@ -119,11 +119,31 @@ def expose(
     rng: np.random.Generator,
 ) -> np.ndarray:
     """Linear signal in [0, 1] from the signal at factor 1 (L · shutter · gain · vignetting)."""
-    electrons = signal_at_unit * (full_well * min(factor, 1.0))
+    electrons = signal_at_unit * np.float32(full_well * min(factor, 1.0))
     if noise:
-        electrons = rng.poisson(np.maximum(electrons, 0.0)).astype(np.float32)
-        electrons += rng.normal(0.0, read_noise, electrons.shape).astype(np.float32)
+        electrons = shot_noise(electrons, rng)
+        electrons += rng.standard_normal(electrons.shape, np.float32) * np.float32(read_noise)
     return np.clip(electrons * (max(factor, 1.0) / full_well), 0.0, 1.0).astype(np.float32)
+
+
+# Above this mean count Poisson noise is drawn as its normal approximation, rounded: the
+# skew left out, 1/sqrt(λ) ≤ 0.1, is far below one 8-bit level, and numpy's Poisson
+# sampler cost 2.0 s of a 3840 × 1920 frame (0.3 s for the normal one).
+POISSON_EXACT_BELOW = 100.0
+
+
+def shot_noise(electrons: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Photon counts (float32) with mean `electrons`: Poisson where the mean is below
+    `POISSON_EXACT_BELOW`, its rounded normal approximation above."""
+    lam = np.maximum(electrons, 0.0, dtype=np.float32)
+    out = rng.standard_normal(lam.shape, np.float32)
+    out *= np.sqrt(lam)
+    out += lam
+    np.rint(out, out=out)
+    np.maximum(out, 0.0, out=out)
+    dark = np.flatnonzero(lam < POISSON_EXACT_BELOW)
+    out.flat[dark] = rng.poisson(lam.flat[dark])
+    return out
 
 
 def srgb_encode(linear: np.ndarray) -> np.ndarray:

@@ -33,7 +33,9 @@ def _scene(denoise: str, spp: int):
     from sim.variant import select_variant
 
     select_variant()
-    changes = {"render.denoise": denoise} if denoise != "none" else None
+    # Always named: the preset itself denoises, so leaving it out for "none" had made the
+    # 256-spp reference and the raw setting denoised frames too.
+    changes = {"render.denoise": denoise}
     spec = load_spec("brick-well", resolution=SIZE, spp=spp, frames=FRAME + 3, changes=changes)
     return MitsubaScene(build_scene_model(spec))
 

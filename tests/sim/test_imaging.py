@@ -112,3 +112,23 @@ def test_noise_switch_and_srgb():
     x = np.linspace(0, 1, 101)
     assert np.allclose(srgb_decode(srgb_encode(x)), x, atol=1e-6)
     assert to_uint8(np.array([0.0, 0.2176, 1.0])).tolist() == [0, 128, 255]
+
+
+@pytest.mark.parametrize("mean", [3.0, 60.0, 99.0, 101.0, 400.0, 5000.0])
+def test_shot_noise_has_poisson_moments_either_side_of_the_normal_switch(mean):
+    from sim.imaging import shot_noise
+
+    counts = shot_noise(np.full(400_000, mean, np.float32), np.random.default_rng(3))
+    assert counts.dtype == np.float32 and np.array_equal(counts, np.round(counts))
+    assert counts.mean() == pytest.approx(mean, rel=0.01, abs=0.02)
+    assert counts.var() == pytest.approx(mean, rel=0.02)
+    assert counts.min() >= 0
+
+
+def test_shot_noise_repeats_itself_for_a_seed():
+    from sim.imaging import shot_noise
+
+    lam = np.random.default_rng(0).random((64, 64, 3), np.float32) * 300
+    a = shot_noise(lam, np.random.default_rng(9))
+    assert np.array_equal(a, shot_noise(lam, np.random.default_rng(9)))
+    assert not np.array_equal(a, shot_noise(lam, np.random.default_rng(10)))
