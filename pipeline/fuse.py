@@ -43,7 +43,11 @@ class Conf(StageConf):
     view's axis along the baseline (the view's x), where the wall is seen square on; the
     depths seen more obliquely, foreshortened (and, from a stitched 360° camera, shifted
     along the baseline by the seam's parallax), only fill where that surface has none
-    within `fill_voxels` (None: every depth alike)."""
+    within `fill_voxels` (None: every depth alike). consistent_views: keep a depth only
+    where at least this many depth maps of other stereo pairs (the `consistency_pairs`
+    nearest pairs either side, views facing within 60°) put the same point within
+    `consistency` of its depth, as multi-view stereo's geometric consistency does (0:
+    off); a mismatch of one pair is seldom repeated by another."""
 
     voxel_sizes: float = Field(0.004, gt=0)
     trunc_voxels: float = Field(4, gt=0)
@@ -56,6 +60,9 @@ class Conf(StageConf):
     disparity_sigma_px: float | None = Field(0.5, gt=0)
     square_on_deg: float | None = Field(None, gt=0, lt=90)
     fill_voxels: float = Field(8.0, gt=0)
+    consistent_views: int = Field(0, ge=0)
+    consistency: float = Field(0.02, gt=0, lt=1)
+    consistency_pairs: int = Field(3, ge=1)
 
 
 # Open3D's CPU marching cubes indexes the grid's voxels in 32 bits: with more blocks than
@@ -133,6 +140,65 @@ def integrate(
     )
 
 
+def view_points(depth: np.ndarray, K: np.ndarray, rect_from_world: np.ndarray):
+    """(rows, cols, world points) of a z-depth map's pixels with a depth."""
+    v, u = np.nonzero(depth > 0)
+    z = depth[v, u].astype(np.float64)
+    cam = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], axis=1)
+    rotation, t = rect_from_world[:3, :3], rect_from_world[:3, 3]
+    return v, u, (cam - t) @ rotation
+
+
+def agreeing_views(
+    depth: np.ndarray, K: np.ndarray, rect_from_world: np.ndarray, others, tolerance: float
+) -> np.ndarray:
+    """For each pixel of `depth` (z-depth, 0 = none), how many of the depth maps `others`
+    ((depth, K, rect_from_world) each) see its point at their pixel within `tolerance`
+    (relative) of the depth it has in their view."""
+    v, u, world = view_points(depth, K, rect_from_world)
+    counts = np.zeros(len(v), np.int16)
+    for d_j, K_j, e_j in others:
+        p = world @ e_j[:3, :3].T + e_j[:3, 3]
+        z = p[:, 2]
+        ahead = z > 1e-9
+        safe = np.where(ahead, z, 1.0)
+        cols = np.rint(K_j[0, 0] * p[:, 0] / safe + K_j[0, 2])
+        rows = np.rint(K_j[1, 1] * p[:, 1] / safe + K_j[1, 2])
+        h, w = d_j.shape
+        inside = np.flatnonzero(ahead & (cols >= 0) & (cols < w) & (rows >= 0) & (rows < h))
+        seen = d_j[rows[inside].astype(int), cols[inside].astype(int)]
+        agree = (seen > 0) & (np.abs(seen - z[inside]) <= tolerance * z[inside])
+        counts[inside[agree]] += 1
+    out = np.zeros(depth.shape, np.int16)
+    out[v, u] = counts
+    return out
+
+
+def consistent_depths(records: list[dict], depth_dir: Path, conf: Conf) -> dict[str, np.ndarray]:
+    """Each depth map of `records` with the depths that too few other pairs confirm
+    removed (Conf.consistent_views)."""
+    depths = {r["name"]: np.load(depth_dir / f"{r['name']}.npy") for r in records}
+    cams = {r["name"]: (np.array(r["intrinsic"]), np.array(r["rect_from_world"])) for r in records}
+    pairs = list(dict.fromkeys((r["frame"], r["partner"]) for r in records))
+    pair_of = {r["name"]: pairs.index((r["frame"], r["partner"])) for r in records}
+    out, kept, total = {}, 0, 0
+    for r in records:
+        name, (K, e) = r["name"], cams[r["name"]]
+        near = [
+            q
+            for q in records
+            if 0 < abs(pair_of[q["name"]] - pair_of[name]) <= conf.consistency_pairs
+            and cams[q["name"]][1][2, :3] @ e[2, :3] > 0.5  # axes within 60°
+        ]
+        others = [(depths[q["name"]], *cams[q["name"]]) for q in near]
+        counts = agreeing_views(depths[name], K, e, others, conf.consistency)
+        depth = np.where(counts >= conf.consistent_views, depths[name], 0.0).astype(np.float32)
+        kept, total = kept + int((depth > 0).sum()), total + int((depths[name] > 0).sum())
+        out[name] = depth
+    log.info("fuse: %d of %d depths confirmed by other pairs' maps", kept, total)
+    return out
+
+
 def trusted_depth(conf: Conf, voxel: float, focal_px: float, baseline_m: float) -> float:
     """The depth (m) out to which a stereo pair's depth error stays within the truncation."""
     if conf.disparity_sigma_px is None:
@@ -147,14 +213,19 @@ def fuse_depths(
     size: float,
     depth_max: float,
     within_deg: float | None = None,
+    filtered: dict[str, np.ndarray] | None = None,
 ):
     """The TSDF grid of every depth map in `records` (depths.json entries); with
-    `within_deg`, of their depths within that angle of the view's axis along x only."""
+    `within_deg`, of their depths within that angle of the view's axis along x only;
+    `filtered`: the depth maps to use instead of the files (by name)."""
     voxel = conf.voxel_sizes * size
     # A first reservation; `integrate` grows it as the depth maps need.
     grid = new_grid(voxel, conf.block_resolution, 50000)
     for r in records:
-        depth = np.load(depth_dir / f"{r['name']}.npy")
+        if filtered is not None:
+            depth = filtered[r["name"]]
+        else:
+            depth = np.load(depth_dir / f"{r['name']}.npy")
         colour = read_png(depth_dir / f"{r['name']}.png")
         K = np.array(r["intrinsic"])
         if within_deg is not None:
@@ -207,6 +278,16 @@ def fill_from(first, rest, gap: float):
     return mesh + extra_mesh, cloud + extra_cloud.select_by_index(np.flatnonzero(far))
 
 
+def fused_surface(fuse_args: tuple, conf: Conf, gap: float, filtered=None):
+    """(mesh, points) of the depth maps: in one pass, or with `square_on_deg` the
+    square-on depths' surface filled from every depth's where it has none within `gap`."""
+    mesh, cloud = surface(fuse_depths(*fuse_args, filtered=filtered), conf.min_weight)
+    if conf.square_on_deg is None:
+        return mesh, cloud
+    square_on = fuse_depths(*fuse_args, conf.square_on_deg, filtered=filtered)
+    return fill_from(surface(square_on, conf.min_weight), (mesh, cloud), gap)
+
+
 def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     out_dir = Path(out_dir)
     mesh_path = out_dir / RUN.mesh
@@ -216,12 +297,13 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     records = [r for r in info["depths"] if r["valid_fraction"] > 0]
     if not records:
         raise InputError(f"{dense}/depths.json: no depth map holds any depth; nothing to fuse")
-    fuse_args = (records, Path(dense) / "depth", conf, size, info["z_range_m"][1])
-    mesh, cloud = surface(fuse_depths(*fuse_args), conf.min_weight)
-    if conf.square_on_deg is not None:
-        square_on = surface(fuse_depths(*fuse_args, conf.square_on_deg), conf.min_weight)
-        gap = conf.fill_voxels * conf.voxel_sizes * size
-        mesh, cloud = fill_from(square_on, (mesh, cloud), gap)
+    depth_dir = Path(dense) / "depth"
+    fuse_args = (records, depth_dir, conf, size, info["z_range_m"][1])
+    gap = conf.fill_voxels * conf.voxel_sizes * size
+    filtered = None
+    if conf.consistent_views > 0:
+        filtered = consistent_depths(records, depth_dir, conf)
+    mesh, cloud = fused_surface(fuse_args, conf, gap, filtered)
     if len(mesh.triangles) == 0:
         raise InputError(f"{dense}: the fused depth maps gave no surface (too few agree)")
     write_open3d(mesh_path, mesh)
@@ -234,6 +316,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
             "depth_maps": len(records),
             "voxel_m": conf.voxel_sizes * size,
             "square_on_deg": conf.square_on_deg,
+            "consistent_views": conf.consistent_views,
             "triangles": len(mesh.triangles),
             "points": len(cloud.points),
             "area_m2": area,

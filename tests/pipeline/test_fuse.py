@@ -109,3 +109,104 @@ def test_oblique_depths_fill_only_where_the_square_on_surface_has_none():
     assert mesh.get_surface_area() == pytest.approx(2.0 - 0.02, abs=0.02)
     pts = np.asarray(cloud.points)
     assert ((pts[:, 2] == 0.0) | (pts[:, 0] > 1.019)).all() and pts[:, 0].max() == 2.0
+
+
+def _plane_view(shift: float, depth_at=1.0) -> tuple[np.ndarray, np.ndarray]:
+    """The z-depth map of the plane z = `depth_at` seen from x = `shift`, and its extrinsic."""
+    extrinsic = np.eye(4)
+    extrinsic[0, 3] = -shift
+    return np.full((200, 200), depth_at, np.float32), extrinsic
+
+
+def test_depths_other_views_confirm_are_counted_and_a_mismatch_is_not():
+    from pipeline.fuse import agreeing_views
+
+    depth, e = _plane_view(0.0)
+    depth[80:120, 80:120] = 0.7  # a mismatch: 30 % short
+    others = [(*_plane_view(0.2)[:1], K, _plane_view(0.2)[1])]
+    others.append((*_plane_view(-0.2)[:1], K, _plane_view(-0.2)[1]))
+    counts = agreeing_views(depth, K, e, others, tolerance=0.02)
+    assert (counts[80:120, 80:120] == 0).all()
+    # The plane's pixels that both other views see (20 columns each side leave one view).
+    cols = np.arange(30, 170)
+    assert (counts[:, 30:170][:, (cols < 80) | (cols >= 120)] == 2).all()
+    assert counts.max() == 2
+
+
+def test_consistent_depths_drop_what_no_other_pair_confirms(tmp_path):
+    from pipeline.fuse import consistent_depths
+
+    records = []
+    for k, shift in enumerate((0.0, 0.1, 0.2)):
+        depth, e = _plane_view(shift)
+        if k == 1:
+            depth[:, :50] = 1.5  # this pair's mismatch along one side
+        name = f"{k:06d}-{k + 1:06d}-ring0"
+        np.save(tmp_path / f"{name}.npy", depth)
+        records.append(
+            {
+                "name": name,
+                "frame": f"{k:06d}.png",
+                "partner": f"{k + 1:06d}.png",
+                "intrinsic": K.tolist(),
+                "rect_from_world": e.tolist(),
+            }
+        )
+    conf = Conf(consistent_views=1, consistency_pairs=1)
+    out = consistent_depths(records, tmp_path, conf)
+    assert (out[records[1]["name"]][:, :50] == 0).all()
+    assert (out[records[1]["name"]][:, 60:] > 0).all()
+    assert (out[records[0]["name"]][:, 60:] > 0).all()
+
+
+def test_the_fuse_stage_meshes_only_the_confirmed_depths(tmp_path):
+    """The stage end to end on three plane views, one with a mismatched strip 30 cm
+    short: without the check its strip is meshed, with it the mesh is the plane alone."""
+    import json
+
+    from pipeline import fuse
+
+    dense = tmp_path / "dense"
+    (dense / "depth").mkdir(parents=True)
+    records = []
+    for k, shift in enumerate((0.0, 0.1, 0.2)):
+        # Off the voxel grid: a plane on voxel centres leaves Open3D no sign change to
+        # take surface points from.
+        depth, e = _plane_view(shift, depth_at=1.003)
+        if k == 1:
+            depth[:, :60] = 0.703
+        name = f"{k:06d}-{k + 1:06d}-ring0"
+        np.save(dense / "depth" / f"{name}.npy", depth)
+        write_png(dense / "depth" / f"{name}.png", np.full((200, 200, 3), 128, np.uint8))
+        records.append(
+            {
+                "name": name,
+                "frame": f"{k:06d}.png",
+                "partner": f"{k + 1:06d}.png",
+                "valid_fraction": 1.0,
+                "baseline_m": 0.1,
+                "intrinsic": K.tolist(),
+                "rect_from_world": e.tolist(),
+            }
+        )
+    (dense / "depths.json").write_text(json.dumps({"z_range_m": [0.1, 3.0], "depths": records}))
+    inspection = tmp_path / "inspection.json"
+    inspection.write_text(json.dumps({"section": "round", "diameter_m": 2.5, "frame_rate_hz": 1}))
+    inputs = {"dense": dense, "inspection": inspection}
+
+    def near_depths(conf):
+        out = tmp_path / f"run{conf.consistent_views}"
+        out.mkdir()
+        fuse.main(conf, inputs, out)
+        record = json.loads((out / "mesh.json").read_text())
+        assert record["consistent_views"] == conf.consistent_views
+        import open3d as o3d
+
+        z = np.asarray(o3d.io.read_triangle_mesh(str(out / "mesh.ply")).vertices)[:, 2]
+        return np.mean(np.abs(z - 0.703) < 0.05), np.mean(np.abs(z - 1.003) < 0.05)
+
+    plain = Conf(voxel_sizes=0.004, disparity_sigma_px=None, min_weight=0.5)  # one view enough
+    strip_before, plane_before = near_depths(plain)
+    strip_after, plane_after = near_depths(plain.model_copy(update={"consistent_views": 1}))
+    assert strip_before > 0.05 and plane_before > 0.5
+    assert strip_after == 0.0 and plane_after > 0.95
