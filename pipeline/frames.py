@@ -60,7 +60,11 @@ class Conf(StageConf):
 confs = {
     "videoscope": Conf(per_second=15.0),
     "videoscope-shaky": Conf(per_second=30.0, drop_blurred=True),
-    "smooth-360": Conf(per_second=1.0),
+    # 360° video: candidates at 10 per second, one kept each 12 px of apparent motion.
+    # On 000's four presets that keeps the rates 000 extracted (the wells 1 per second, the
+    # reducer 2, the drain 10: 39, 25, 60 and 125 of as many video frames, 2026-12-24),
+    # where a fixed 1 per second left the drain 13 panoramas, none of which registered.
+    "smooth-360": Conf(per_second=10.0, keyframes="motion", motion_px=12.0),
     "shaky-360": Conf(per_second=8.0, drop_blurred=True),
 }
 

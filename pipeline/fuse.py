@@ -34,9 +34,9 @@ OUTPUTS = (RUN.mesh, RUN.dense, RUN.mesh_record)
 
 class Conf(StageConf):
     """voxel_sizes: voxel edge per pipe size; trunc_voxels: TSDF truncation;
-    block_resolution: voxels per block edge; min_weight: observations a surface voxel
-    needs to be kept. disparity_sigma_px: the stereo's
-    disparity error; each depth map is fused only out to the depth where that error
+    block_resolution: voxels per block edge; min_weight: a surface voxel is kept where
+    its weight, one for each depth map that saw it, exceeds this. disparity_sigma_px:
+    the stereo's disparity error; each depth map is fused only out to the depth where that error
     reaches the truncation, z = sqrt(truncation · f · baseline / σ), since farther depths
     scatter beyond the band a TSDF averages over (None: to the dense stage's range).
     square_on_deg: the surface comes first from the depths within this angle of their
@@ -52,7 +52,8 @@ class Conf(StageConf):
     voxel_sizes: float = Field(0.004, gt=0)
     trunc_voxels: float = Field(4, gt=0)
     block_resolution: int = Field(8, ge=1)
-    # 1, not 2: on the 000 presets keeping voxels seen once raised F (brick-well 0.9949 →
+    # Open3D keeps voxels whose weight (one per depth map) exceeds this: 1 keeps those at
+    # least two maps saw. 1, not 2: on the 000 presets that raised F (brick-well 0.9949 →
     # 0.9953, square-well 0.9937 → 0.9963, cement-reducer 0.50 → 0.61, pvc-drain 0.35 →
     # 0.42) except with the stitched camera (square-well 0.980 → 0.971: its parallax
     # puts single views' depths off the wall); precision is 0.004-0.08 lower.

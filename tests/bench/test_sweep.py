@@ -89,6 +89,20 @@ def test_matrix_expands_to_every_scene_method_and_seed(tmp_path):
     assert all(j.render == {"spp": 2} for j in jobs)
 
 
+def test_a_scene_set_reaches_only_that_scenes_reconstruct(tmp_path):
+    path = tmp_path / "m.toml"
+    path.write_text(
+        'name = "m"\nscenes = ["tiny-360", "pvc-drain"]\nmethods = ["panoramic"]\n'
+        '[set]\npvc-drain = ["frames.per_second=10"]\n'
+    )
+    jobs = expand(load_matrix(path))
+    assert {j.set for j in jobs if j.scene == "pvc-drain"} == {("frames.per_second=10",)}
+    assert {j.set for j in jobs if j.scene == "tiny-360"} == {()}
+    drain = next(j for j in jobs if j.scene == "pvc-drain")
+    args = reconstruct_args(drain, Path("d"), Path("r"))
+    assert args[-2:] == ["--set", "frames.per_second=10"] and args[:2] == ["reconstruct", "d"]
+
+
 @pytest.mark.parametrize("name", ["quick", "nightly", "nightly-360", "nightly-laser", "robustness"])
 def test_shipped_matrices_load(name):
     import bench
@@ -96,11 +110,6 @@ def test_shipped_matrices_load(name):
     matrix = load_matrix(Path(bench.__file__).parent / f"{name}.toml")
     jobs = expand(matrix)
     assert jobs and len({j.key for j in jobs}) == len(jobs)
-    if name == "nightly-360":  # the drain is sampled densely, as 000 did
-        assert {j.set for j in jobs if j.scene == "pvc-drain"} == {("frames.per_second=10",)}
-        drain = next(j for j in jobs if j.scene == "pvc-drain")
-        args = reconstruct_args(drain, Path("d"), Path("r"))
-        assert args[-2:] == ["--set", "frames.per_second=10"] and args[:2] == ["reconstruct", "d"]
 
 
 @pytest.mark.slow

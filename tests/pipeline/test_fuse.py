@@ -210,3 +210,17 @@ def test_the_fuse_stage_meshes_only_the_confirmed_depths(tmp_path):
     strip_after, plane_after = near_depths(plain.model_copy(update={"consistent_views": 1}))
     assert strip_before > 0.05 and plane_before > 0.5
     assert strip_after == 0.0 and plane_after > 0.95
+
+
+def test_a_surface_voxel_is_kept_only_where_its_weight_exceeds_min_weight():
+    """Open3D's threshold is strict: at min_weight 1 a surface seen by one depth map is
+    dropped, one seen by two is kept (docs/panoramic.md says so)."""
+    from pipeline.fuse import surface
+
+    colour = np.full((200, 200, 3), 128, np.uint8)
+    for seen, kept_at_1 in ((1, False), (2, True)):
+        grid = new_grid(0.01, 8, 1000)
+        for _ in range(seen):  # off the voxel centres, so the surface has points
+            integrate(grid, np.full((200, 200), 1.003), colour, K, np.eye(4), 4.0, 3.0)
+        assert len(surface(grid, 0.5)[0].triangles) > 1000
+        assert (len(surface(grid, 1.0)[0].triangles) > 1000) == kept_at_1
