@@ -76,6 +76,11 @@ confs = {
     # With the dense stage's ring of views (90° along the path): the oblique parts fill
     # holes only, 8 voxels (twice the truncation) clear of the square-on surface.
     "tsdf-square-on-first": Conf(square_on_deg=30.0, fill_voxels=8.0),
+    # The same, with only the depths another pair confirms; as that already asks for two
+    # views, a voxel one depth map saw is kept. Same depth maps, F against
+    # tsdf-square-on-first (2026-12-24, one run each): brick-well 0.988 / 0.987, stitched
+    # square-well 0.945 / 0.900, cement-reducer 0.800 / 0.802, pvc-drain 0.512 / 0.499.
+    "tsdf-confirmed": Conf(square_on_deg=30.0, fill_voxels=8.0, consistent_views=1, min_weight=0.5),
 }
 
 
@@ -318,6 +323,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
             "voxel_m": conf.voxel_sizes * size,
             "square_on_deg": conf.square_on_deg,
             "consistent_views": conf.consistent_views,
+            "min_weight": conf.min_weight,
             "triangles": len(mesh.triangles),
             "points": len(cloud.points),
             "area_m2": area,

@@ -122,9 +122,9 @@ METHODS: dict[str, Method] = {
     "panoramic": panoramic(
         "paper",
         "000: 360° video → 9 views as a rigid rig → SfM → dense (a ring of views square to "
-        "the path) → mesh (Zhang et al.)",
+        "the path) → mesh of the depths another pair confirms (Zhang et al.)",
         dense="sgbm-ring",
-        fuse="tsdf-square-on-first",
+        fuse="tsdf-confirmed",
     ),
     "panoramic-side-view": panoramic(
         "side-view", "000's CCTV-like baseline: one side-looking perspective view only"

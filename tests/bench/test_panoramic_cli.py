@@ -58,7 +58,8 @@ def test_panoramic_runs_every_stage_and_is_scored(panoramic_run):
     assert depths["views"] == "ring" and {d["view"] for d in depths["depths"]} <= {
         f"ring{k}" for k in range(8)
     }
-    assert json.loads((run / "mesh.json").read_text())["square_on_deg"] == 30.0
+    mesh = json.loads((run / "mesh.json").read_text())
+    assert mesh["square_on_deg"] == 30.0 and mesh["consistent_views"] == 1
     views = json.loads((run / "views.json").read_text())
     assert len(views["views"]) == 9 and "up" not in views["views"]  # the rope's face dropped
     assert views["scheme"]["widen"] == "down"
