@@ -185,22 +185,24 @@ def consistent_depths(records: list[dict], depth_dir: Path, conf: Conf) -> dict[
     removed (Conf.consistent_views)."""
     depths = {r["name"]: np.load(depth_dir / f"{r['name']}.npy") for r in records}
     cams = {r["name"]: (np.array(r["intrinsic"]), np.array(r["rect_from_world"])) for r in records}
-    pairs = list(dict.fromkeys((r["frame"], r["partner"]) for r in records))
-    pair_of = {r["name"]: pairs.index((r["frame"], r["partner"])) for r in records}
-    out, kept, total = {}, 0, 0
+    pairs: dict[tuple, list[dict]] = {}
     for r in records:
-        name, (K, e) = r["name"], cams[r["name"]]
-        near = [
-            q
-            for q in records
-            if 0 < abs(pair_of[q["name"]] - pair_of[name]) <= conf.consistency_pairs
-            and cams[q["name"]][1][2, :3] @ e[2, :3] > 0.5  # axes within 60°
-        ]
-        others = [(depths[q["name"]], *cams[q["name"]]) for q in near]
-        counts = agreeing_views(depths[name], K, e, others, conf.consistency)
-        depth = np.where(counts >= conf.consistent_views, depths[name], 0.0).astype(np.float32)
-        kept, total = kept + int((depth > 0).sum()), total + int((depths[name] > 0).sum())
-        out[name] = depth
+        pairs.setdefault((r["frame"], r["partner"]), []).append(r)
+    in_pair = list(pairs.values())
+    out = {}
+    for k, pair in enumerate(in_pair):
+        lo, hi = max(0, k - conf.consistency_pairs), k + conf.consistency_pairs + 1
+        nearby = [q for j, other in enumerate(in_pair[lo:hi], lo) if j != k for q in other]
+        for r in pair:
+            K, e = cams[r["name"]]
+            # Views whose axes lie within 60°: the others look at another part of the wall.
+            near = [q for q in nearby if cams[q["name"]][1][2, :3] @ e[2, :3] > 0.5]
+            others = [(depths[q["name"]], *cams[q["name"]]) for q in near]
+            counts = agreeing_views(depths[r["name"]], K, e, others, conf.consistency)
+            kept = counts >= conf.consistent_views
+            out[r["name"]] = np.where(kept, depths[r["name"]], 0.0).astype(np.float32)
+    kept = sum(int((d > 0).sum()) for d in out.values())
+    total = sum(int((d > 0).sum()) for d in depths.values())
     log.info("fuse: %d of %d depths confirmed by other pairs' maps", kept, total)
     return out
 

@@ -128,7 +128,7 @@ def expose(
 
 # Above this mean count Poisson noise is drawn as its normal approximation, rounded: the
 # skew left out, 1/sqrt(λ) ≤ 0.1, is far below one 8-bit level, and numpy's Poisson
-# sampler cost 2.0 s of a 3840 × 1920 frame (0.3 s for the normal one).
+# sampler cost 2.0 s of a 3840 × 1920 frame (this, 0.6 s).
 POISSON_EXACT_BELOW = 100.0
 
 
