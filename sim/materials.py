@@ -130,6 +130,19 @@ def _colonies(
         surf.coat(blot * strength, tone, 0.9, 0.0)
 
 
+def _silt(p: Patch, surf: Surface, weight: float, colour: Array, seed: int) -> None:
+    """A thin silt film mottled at the millimetre scale, with fine sediment specks, over
+    the whole wetted wall of a drain in service: between the colonies a plain plastic
+    wall shows only its die lines, which run along the pipe (along every stereo baseline
+    of a camera pushed through it) and so give depth nothing to match."""
+    if weight <= 0.0:
+        return
+    mottle = smoothstep(-0.8, 1.4, p.fbm(sub_seed(seed, "silt"), 0.006, finest=0.0008))
+    surf.coat(0.4 * weight * mottle, colour, 0.8, 0.0)
+    specks = p.spots(sub_seed(seed, "silt_specks"), 0.002, 0.15 * weight, clump=0.5)
+    surf.coat(0.7 * specks, as_colour(colour) * 0.7, 0.85, 0.0)
+
+
 def _damp(p: Patch, surf: Surface, weight: float, seed: int) -> None:
     """Damp patches: broad darker clouds where the wall holds water."""
     damp = smoothstep(0.0, 1.4, p.fbm(sub_seed(seed, "damp"), 0.6, finest=0.03))
@@ -400,6 +413,7 @@ def _pvc(p: Patch, rich: float, colour: Array | None, seed: int) -> Surface:
     serv = service_weight(rich, p.grid.perimeter_m)
     where = 0.6 + 0.4 * smoothstep(-0.5, 0.9, bottom)
     _colonies(p, surf, serv, rgb8(58, 46, 34), seed, where, opacity=0.85)
+    _silt(p, surf, serv, rgb8(92, 80, 62), seed)
     light = np.clip(base * 1.15 + 0.06, 0, 1)
     _scratches(p, surf, 0.8 * feat, seed, light, 0.00001, 0.0, 0.45)
     return surf

@@ -261,3 +261,18 @@ def test_walls_in_service_show_blotches_at_the_scale_a_360_camera_resolves(mater
     }
     assert kp["poor"] <= 10, kp
     assert kp["medium"] >= least, kp
+
+
+def test_a_drain_in_service_is_textured_across_its_die_lines_between_the_blotches():
+    # Die lines run along s, as every stereo baseline of a camera pushed through the drain
+    # does, so they give depth nothing; the silt film and specks do. Share of 5 × 5-texel
+    # windows whose luma changes along s by more than an 8-bit level (rms): the recipe
+    # without the silt gave 0.22 on a medium wall.
+    grid = make_grid(0.6, 0.3, 2)
+    share = {}
+    for r in ("poor", "medium"):
+        maps = make_wall_maps(make_wall("pvc", r, 2, colour=(0.05, 0.16, 0.45)), grid, 1)
+        along_s = np.diff(luminance(maps).astype(np.float32) * 255, axis=0)
+        share[r] = float((cv2.boxFilter(along_s**2, -1, (5, 5)) > 1.0).mean())
+    assert share["poor"] < 0.01, share
+    assert share["medium"] > 0.4, share
