@@ -53,6 +53,14 @@ class Conf(StageConf):
     one_view_per_pixel: extract features in each view only where it is the view whose
     axis is nearest (masks, as pycolmap.panorama does), so that a wall point is not
     observed twice from one centre where views overlap.
+    abs_pose_min_inliers / abs_pose_min_inlier_ratio: the least 2D-3D inliers (count and
+    share, over all views of a panorama) with which the incremental mapper registers a
+    panorama. COLMAP's 30 and 0.25 are for one image; with them the mapping of the drain
+    (pvc-drain as it renders now) split into pieces of 93 and 33 panoramas that share one,
+    and 15 / 0.15 registered all 125 in one model (ATE 0.66 mm). On brick-well, the
+    stitched square-well, cement-reducer and the drain's earlier wall the ATE stayed
+    within 0.03 mm (0.211 / 1.308 / 1.216 / 1.300 mm at COLMAP's, 0.212 / 1.308 / 1.225 /
+    1.326 at 15 / 0.15), and the earlier drain mapped in 33 s instead of 96 s.
     """
 
     mapper: Literal["incremental", "global"] = "incremental"
@@ -65,6 +73,8 @@ class Conf(StageConf):
     min_matches: int = Field(15, ge=1)
     intra_overlap_deg: float | None = Field(None, gt=0)
     one_view_per_pixel: bool = False
+    abs_pose_min_inliers: int = Field(15, ge=3)
+    abs_pose_min_inlier_ratio: float = Field(0.15, gt=0, le=1)
 
 
 confs = {"rig-sequential-incremental": Conf()}
@@ -206,6 +216,8 @@ def _map(conf: Conf, db: Path, views_dir: Path, models: Path) -> dict:
         return pycolmap.global_mapping(db, views_dir, models, options)
     options = pycolmap.IncrementalPipelineOptions()
     options.min_num_matches = conf.min_matches
+    options.mapper.abs_pose_min_num_inliers = conf.abs_pose_min_inliers
+    options.mapper.abs_pose_min_inlier_ratio = conf.abs_pose_min_inlier_ratio
     options.ba_refine_sensor_from_rig = False
     options.ba_refine_focal_length = False
     options.ba_refine_principal_point = False

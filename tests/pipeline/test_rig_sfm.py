@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from pipeline.equirect import pinhole
 from pipeline.reproject import confs, nine_views, resolve_scheme
@@ -80,3 +81,20 @@ def test_each_direction_has_features_in_one_view_only():
     assert claimed.max() <= 2 and (claimed == 2).mean() < 0.03
     # Nearly every direction some view sees keeps its features in one of them.
     assert (claimed[seen] >= 1).mean() > 0.98
+
+
+def test_the_registration_thresholds_reach_colmaps_incremental_mapper(monkeypatch, tmp_path):
+    # Plumbing only: the mapper itself is run by the panoramic smoke tests.
+    from pipeline import rig_sfm
+
+    seen = {}
+
+    def mapping(db, images, models, options):
+        seen["inliers"] = options.mapper.abs_pose_min_num_inliers
+        seen["ratio"] = options.mapper.abs_pose_min_inlier_ratio
+        return {}
+
+    monkeypatch.setattr(rig_sfm.pycolmap, "incremental_mapping", mapping)
+    conf = rig_sfm.Conf(abs_pose_min_inliers=12, abs_pose_min_inlier_ratio=0.2)
+    assert rig_sfm._map(conf, tmp_path / "db", tmp_path, tmp_path) == {}
+    assert seen == {"inliers": 12, "ratio": pytest.approx(0.2)}
