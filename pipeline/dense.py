@@ -32,6 +32,8 @@ from .stage import Observed, Produced, StageConf
 from .stereo import (
     RectifiedPair,
     baseline_angle_deg,
+    camera_shading,
+    flatten_shading,
     pair_depth,
     rect_extrinsic,
     rectified_depth,
@@ -67,7 +69,12 @@ class Conf(StageConf):
     and `ring_along_deg` along it (default: as wide), with what rides with the camera
     (`stereo.static_pixels`: a crawler's body) masked out; views that are mostly mask
     (`ring_min_valid`) are skipped; each panorama is paired with its first
-    `ring_partners` partners (two did not help on cement-reducer: F 0.688 either way)."""
+    `ring_partners` partners (two did not help on cement-reducer: F 0.688 either way).
+    flatten (ring views only; on in `sgbm-ring`): the views are matched after dividing
+    each panorama by the light that rides with the camera (`stereo.camera_shading`: the
+    LEDs' fall-off and their highlight), which SGBM otherwise matches where the wall is
+    faint. Same SfM and frames, F before / after: pvc-drain 0.638 / 0.791, cement-reducer
+    0.800 / 0.942, the stitched square-well 0.945 / 0.946, brick-well 0.988 / 0.986."""
 
     baseline_sizes: float = Field(0.08, gt=0)
     max_baseline_sizes: float = Field(0.25, gt=0)
@@ -81,9 +88,10 @@ class Conf(StageConf):
     ring_along_deg: float | None = Field(None, gt=0, lt=180)
     ring_min_valid: float = Field(0.2, ge=0, le=1)
     ring_partners: int = Field(1, ge=1)
+    flatten: bool = False
 
 
-confs = {"sgbm": Conf(), "sgbm-ring": Conf(views="ring")}
+confs = {"sgbm": Conf(), "sgbm-ring": Conf(views="ring", flatten=True)}
 
 
 def view_pose(world_from_pano: np.ndarray, cam_from_rig: np.ndarray) -> np.ndarray:
@@ -162,7 +170,13 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     valid = float(np.mean([r["valid_fraction"] for r in records]))
     write_json(
         dense / "depths.json",
-        {"path": "cpu-sgbm", "z_range_m": list(z_range), "views": conf.views, "depths": records},
+        {
+            "path": "cpu-sgbm",
+            "z_range_m": list(z_range),
+            "views": conf.views,
+            "flatten": conf.flatten and conf.views == "ring",
+            "depths": records,
+        },
     )
     log.info("dense: %d depth maps, %.0f %% of pixels with depth", len(records), 100 * valid)
     return dense
@@ -193,29 +207,37 @@ def ring_depths(conf: Conf, inputs: dict[str, Path], poses: dict, size: float, z
     frames = Path(inputs["frames"])
     names = list(poses)
     sample = names[:: max(1, len(names) // MASK_FRAMES)]
-    still = static_pixels([read_png(frames / n) for n in sample])
+    sampled = [read_png(frames / n) for n in sample]
+    still = static_pixels(sampled)
     log.info("dense: %.1f %% of the panorama rides with the camera", 100 * still.mean())
+    shade = camera_shading(sampled) if conf.flatten else None
+    del sampled
     pairs = partners(
         poses, conf.baseline_sizes * size, conf.max_baseline_sizes * size, conf.ring_partners
     )
     for a, b in pairs:
         images = read_png(frames / a), read_png(frames / b)
-        for k, depth, pair in ring_pair(conf, pano, images, (poses[a], poses[b]), still, z_range):
-            yield f"{Path(a).stem}-{Path(b).stem}-ring{k}", a, b, f"ring{k}", depth, pair.left, pair
+        rings = ring_pair(conf, pano, images, (poses[a], poses[b]), (still, shade), z_range)
+        for k, depth, pair, colour in rings:
+            yield f"{Path(a).stem}-{Path(b).stem}-ring{k}", a, b, f"ring{k}", depth, colour, pair
 
 
-def ring_pair(conf: Conf, pano, images, poses, still: np.ndarray, z_range):
-    """(k, depth, pair) of the ring views of two panoramas (world_from_cam poses), the
-    views that are mostly `still` (what rides with the camera) left out."""
+def ring_pair(conf: Conf, pano, images, poses, camera_fixed: tuple, z_range):
+    """(k, depth, pair, colour) of the ring views of two panoramas (world_from_cam
+    poses). camera_fixed: (still, shade), what rides with the camera: the views that are
+    mostly `still` are left out, and with a `shade` (camera_shading) the views are matched
+    flattened by it (the colour stays as seen)."""
     cam = ring_camera(pano, conf.ring_along_deg or conf.ring_fov_deg, conf.ring_fov_deg)
     w, h = cam.width, cam.height  # pixel centres at integers below (OpenCV, Open3D)
     K = np.array([[cam.params[0], 0, w / 2 - 0.5], [0, cam.params[1], h / 2 - 0.5], [0, 0, 1.0]])
     (ra, ca), (rb, cb) = ((p[:3, :3], p[:3, 3]) for p in poses)
-    stacked = [np.dstack([img, still.astype(np.uint8) * 255]) for img in images]
+    still, shade = camera_fixed
+    matched = images if shade is None else [flatten_shading(img, shade) for img in images]
+    stacked = [np.dstack([img, still.astype(np.uint8) * 255]) for img in matched]
     for k, rect in enumerate(ring_rotations(cb - ca, ring_reference(ra, cb - ca), conf.ring_views)):
+        tables = [remap_tables({"v": view_maps(pano, cam, rect.T @ r)}) for r in (ra, rb)]
         left, right = (
-            equirect_to_views(img, remap_tables({"v": view_maps(pano, cam, rect.T @ r)}))["v"]
-            for img, r in zip(stacked, (ra, rb), strict=True)
+            equirect_to_views(img, t)["v"] for img, t in zip(stacked, tables, strict=True)
         )
         valid = left[..., 3] < 128
         if valid.mean() < conf.ring_min_valid:
@@ -229,7 +251,8 @@ def ring_pair(conf: Conf, pano, images, poses, still: np.ndarray, z_range):
             ca,
             float(np.linalg.norm(cb - ca)),
         )
-        yield k, rectified_depth(pair, z_range, conf.block, conf.subpixel_rounds), pair
+        colour = pair.left if shade is None else equirect_to_views(images[0], tables[0])["v"]
+        yield k, rectified_depth(pair, z_range, conf.block, conf.subpixel_rounds), pair, colour
 
 
 def ring_camera(pano, along_deg: float, around_deg: float):

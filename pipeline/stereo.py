@@ -207,7 +207,37 @@ def ring_rotations(baseline: np.ndarray, up: np.ndarray, count: int) -> list[np.
     return out
 
 
-STATIC_WIDTH = 2048  # the widest frame static_pixels looks at whole
+STATIC_WIDTH = 2048  # the widest frame static_pixels and camera_shading look at whole
+
+
+def small_grey(frames: list[np.ndarray], sigma: float) -> list[np.ndarray]:
+    """The frames grey (float32), at most STATIC_WIDTH wide, blurred by sigma px (0: not)."""
+    h, w = frames[0].shape[:2]
+    step = -(-w // STATIC_WIDTH)
+    out = []
+    for f in frames:
+        g = (cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) if f.ndim == 3 else f).astype(np.float32)
+        g = cv2.resize(g, (w // step, h // step), interpolation=cv2.INTER_AREA)
+        out.append(cv2.GaussianBlur(g, (0, 0), sigma) if sigma > 0 else g)
+    return out
+
+
+def camera_shading(frames: list[np.ndarray]) -> np.ndarray:
+    """The light that rides with a moving camera, as a gain on each pixel (float32, frame
+    size, median 1): the median grey of each pixel over the frames. A probe's LEDs light
+    the wall in the same pattern in every frame (their fall-off, their highlight on a
+    glossy wall); where the wall's own texture is faint, stereo matches that pattern,
+    which does not move between panoramas, instead of the wall."""
+    h, w = frames[0].shape[:2]
+    med = np.median(np.stack(small_grey(frames, 1.0)), axis=0)
+    med = cv2.resize(med, (w, h), interpolation=cv2.INTER_LINEAR)
+    return (med / max(float(np.median(med)), 1.0)).astype(np.float32)
+
+
+def flatten_shading(image: np.ndarray, shade: np.ndarray, floor: float = 0.1) -> np.ndarray:
+    """An 8-bit image divided by the camera's shading (gains below `floor` held there)."""
+    out = image.astype(np.float32) / np.maximum(shade, floor)[..., None]
+    return np.clip(out, 0, 255).astype(np.uint8)
 
 
 def static_pixels(
@@ -222,19 +252,7 @@ def static_pixels(
     halved (or less), and the mask is scaled back: 40 frames of 3840 × 1920 would
     otherwise take some 4 GB."""
     h, w = frames[0].shape[:2]
-    step = -(-w // STATIC_WIDTH)
-    grey = [
-        cv2.GaussianBlur(
-            cv2.resize(
-                (cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) if f.ndim == 3 else f).astype(np.float32),
-                (w // step, h // step),
-                interpolation=cv2.INTER_AREA,
-            ),
-            (0, 0),
-            2,
-        )
-        for f in frames
-    ]
+    grey = small_grey(frames, 2.0)
     if len(grey) < 3:
         return np.zeros((h, w), bool)
     change = np.median(np.abs(np.diff(np.stack(grey), axis=0)), axis=0)

@@ -55,9 +55,8 @@ def test_panoramic_runs_every_stage_and_is_scored(panoramic_run):
     assert set(record["timings_s"]) >= {"frames", "reproject", "sfm", "scale", "dense", "fuse"}
     assert record["dense"]["path"] == "cpu-sgbm+tsdf"
     depths = json.loads((run / "dense" / "depths.json").read_text())
-    assert depths["views"] == "ring" and {d["view"] for d in depths["depths"]} <= {
-        f"ring{k}" for k in range(8)
-    }
+    assert depths["views"] == "ring" and depths["flatten"] is True
+    assert {d["view"] for d in depths["depths"]} <= {f"ring{k}" for k in range(8)}
     mesh = json.loads((run / "mesh.json").read_text())
     assert mesh["square_on_deg"] == 30.0 and mesh["consistent_views"] == 1
     views = json.loads((run / "views.json").read_text())

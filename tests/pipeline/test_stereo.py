@@ -8,6 +8,8 @@ import pytest
 
 from pipeline.dense import Conf, partners, stereo_jobs, view_pose
 from pipeline.stereo import (
+    camera_shading,
+    flatten_shading,
     pair_depth,
     rect_extrinsic,
     rectify,
@@ -165,8 +167,8 @@ def test_a_ring_of_views_finds_the_pipe_wall_all_round_and_leaves_out_the_mask()
     # Sub-pixel refinement, so that SGBM's pull to integers on the slanted wall does not
     # hide an error of the views' geometry.
     conf = Conf(views="ring", ring_views=8, subpixel_rounds=2)
-    rings = ring_pair(conf, pano, images, poses, still, (0.1, 1.0))
-    found = {k: (depth, pair) for k, depth, pair in rings}
+    rings = ring_pair(conf, pano, images, poses, (still, None), (0.1, 1.0))
+    found = {k: (depth, pair) for k, depth, pair, _ in rings}
     assert set(found) == set(range(8)) - {4}  # the view straight down is all crawler
     for k, (depth, pair) in found.items():
         assert np.allclose(pair.world_from_rect[:, 0], [0.98058068, 0.19611614, 0])  # baseline
@@ -217,3 +219,51 @@ def test_static_pixels_of_wide_frames_are_found_at_half_size_and_scaled_back():
     still = static_pixels(frames)
     assert still.shape == (720, 2400)
     assert still[560:].mean() > 0.99 and not still[:500].any()
+
+
+def test_flattening_the_light_that_rides_with_the_camera_lets_stereo_find_a_faint_wall():
+    # A faint wall (±19 levels) under a camera-fixed light pattern (gain 0.5-1.5, as a
+    # probe's LEDs and their highlight give): SGBM matches the pattern, which does not
+    # move, and piles up at the nearest disparity allowed; divided by the median of 12
+    # frames of the moving camera, the wall is found.
+    rng = np.random.default_rng(7)
+    pattern = cv2.GaussianBlur(rng.random((SIZE, SIZE)).astype(np.float32), (0, 0), 1.5)
+    gain = 0.5 + (pattern - pattern.min()) / np.ptp(pattern)
+
+    def seen(pose):
+        faint = 100 + 0.15 * (render_plane(pose).astype(np.float32) - 128)
+        return np.clip(faint * gain[..., None], 0, 255).astype(np.uint8)
+
+    poses = [look(np.array([0.05 * k, 0, 0])) for k in range(12)]
+    frames = [seen(p) for p in poses]
+    shade = camera_shading(frames)
+    assert np.corrcoef(shade.ravel(), gain.ravel())[0, 1] > 0.95
+    good = {}
+    for name, pair_images in (
+        ("raw", (frames[0], frames[4])),
+        ("flat", (flatten_shading(frames[0], shade), flatten_shading(frames[4], shade))),
+    ):
+        depth, _, pair = pair_depth(*pair_images, K, poses[0], poses[4], (0.5, 2.0), 5, 0)
+        err = np.abs(depth_points(depth, pair)[:, 2] - PLANE_Z)
+        good[name] = (err < 0.02).sum() / depth.size  # within 2 % of the depth
+    assert good["flat"] > 0.5 and good["flat"] > 4 * good["raw"], good
+
+
+def test_ring_views_are_matched_flattened_and_keep_the_colour_as_seen():
+    import pycolmap
+
+    from pipeline.dense import Conf, ring_pair
+
+    rot = np.stack([[0, -1.0, 0], [0, 0, -1.0], [1.0, 0, 0]], axis=1)
+    poses = look(np.zeros(3), rot), look(np.array([0.05, 0.01, 0]), rot)
+    pano = pycolmap.Camera(model="EQUIRECTANGULAR", width=512, height=256, params=[512, 256])
+    images = [pipe_panorama(p, 512) for p in poses]
+    still = np.zeros((256, 512), bool)
+    shade = np.full((256, 512), 2.0, np.float32)  # twice the median light everywhere
+    conf = Conf(views="ring", ring_views=2)
+    plain = list(ring_pair(conf, pano, images, poses, (still, None), (0.1, 1.0)))
+    flat = list(ring_pair(conf, pano, images, poses, (still, shade), (0.1, 1.0)))
+    assert [r[0] for r in flat] == [r[0] for r in plain] == [0, 1]
+    for (_, _, seen, colour), (_, _, matched, kept) in zip(plain, flat, strict=True):
+        assert np.array_equal(kept, colour)  # the colour written out is as seen
+        assert abs(matched.left.mean() - seen.left.mean() / 2) < 1.0  # matched flattened
