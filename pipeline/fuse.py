@@ -80,7 +80,12 @@ confs = {
     # views, a voxel one depth map saw is kept. Same depth maps, F against
     # tsdf-square-on-first (2026-12-24, one run each): brick-well 0.988 / 0.987, stitched
     # square-well 0.945 / 0.900, cement-reducer 0.800 / 0.802, pvc-drain 0.512 / 0.499.
-    "tsdf-confirmed": Conf(square_on_deg=30.0, fill_voxels=8.0, consistent_views=1, min_weight=0.5),
+    # Within 1 %, not 2 %: on the flattened ring's depth maps (2026-12-24, same SfM) F
+    # brick-well 0.986 → 0.991, square-well 0.946 → 0.960, reducer 0.942 → 0.942, the
+    # silt-filmed drain 0.791 → 0.817 (precision up 0.003-0.06, recall down ≤ 0.016).
+    "tsdf-confirmed": Conf(
+        square_on_deg=30.0, fill_voxels=8.0, consistent_views=1, consistency=0.01, min_weight=0.5
+    ),
 }
 
 
@@ -325,6 +330,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
             "voxel_m": conf.voxel_sizes * size,
             "square_on_deg": conf.square_on_deg,
             "consistent_views": conf.consistent_views,
+            "consistency": conf.consistency,
             "min_weight": conf.min_weight,
             "triangles": len(mesh.triangles),
             "points": len(cloud.points),

@@ -59,6 +59,7 @@ def test_panoramic_runs_every_stage_and_is_scored(panoramic_run):
     assert {d["view"] for d in depths["depths"]} <= {f"ring{k}" for k in range(8)}
     mesh = json.loads((run / "mesh.json").read_text())
     assert mesh["square_on_deg"] == 30.0 and mesh["consistent_views"] == 1
+    assert mesh["consistency"] == 0.01
     views = json.loads((run / "views.json").read_text())
     assert len(views["views"]) == 9 and "up" not in views["views"]  # the rope's face dropped
     assert views["scheme"]["widen"] == "down"
