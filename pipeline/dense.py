@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from formats.errors import InputError
 from formats.files import read_json_object, write_json, write_npy
@@ -89,6 +89,12 @@ class Conf(StageConf):
     ring_min_valid: float = Field(0.2, ge=0, le=1)
     ring_partners: int = Field(1, ge=1)
     flatten: bool = False
+
+    @model_validator(mode="after")
+    def _flatten_the_ring(self) -> Conf:
+        if self.flatten and self.views != "ring":
+            raise ValueError("flatten: only the ring views are flattened; set views = 'ring'")
+        return self
 
 
 confs = {"sgbm": Conf(), "sgbm-ring": Conf(views="ring", flatten=True)}
@@ -174,7 +180,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
             "path": "cpu-sgbm",
             "z_range_m": list(z_range),
             "views": conf.views,
-            "flatten": conf.flatten and conf.views == "ring",
+            "flatten": conf.flatten,
             "depths": records,
         },
     )

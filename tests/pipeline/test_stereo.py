@@ -267,3 +267,13 @@ def test_ring_views_are_matched_flattened_and_keep_the_colour_as_seen():
     for (_, _, seen, colour), (_, _, matched, kept) in zip(plain, flat, strict=True):
         assert np.array_equal(kept, colour)  # the colour written out is as seen
         assert abs(matched.left.mean() - seen.left.mean() / 2) < 1.0  # matched flattened
+
+
+def test_flattening_is_refused_for_the_reprojected_views_it_would_not_touch():
+    from pydantic import ValidationError
+
+    from pipeline.dense import Conf
+
+    with pytest.raises(ValidationError, match="flatten: only the ring views"):
+        Conf(views="reprojected", flatten=True)
+    assert Conf(views="ring", flatten=True).flatten
