@@ -14,7 +14,7 @@ Mitsuba: the spec validator uses it, and so do the renderer and the truth stripe
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -22,15 +22,23 @@ from formats.laser import Laser as LaserGeometry
 
 from .camera_models import camera_from_spec, project
 
-if TYPE_CHECKING:
-    from .spec import Spec
+
+class LaserScene(Protocol):
+    """What these functions read of a scene spec (`sim.spec.Spec`): its probe (laser,
+    camera) and its pipe. A protocol rather than the class, because sim.spec's validator
+    calls `laser_wall_check`: importing the class here, even for type hints only, made the
+    two modules import each other."""
+
+    probe: Any
+    pipe: Any
+
 
 FWHM_PER_SIGMA = 2 * math.sqrt(2 * math.log(2))
 STRIPE_AZIMUTHS = 720  # samples of the truth stripe per frame
 _CHECK_AZIMUTHS = 72
 
 
-def laser_geometry(spec: Spec, nominal: bool = False) -> LaserGeometry:
+def laser_geometry(spec: LaserScene, nominal: bool = False) -> LaserGeometry:
     """The laser of a spec as laser.json holds it; `nominal` drops the misalignment."""
     las = spec.probe.laser
     misaligned = not nominal
@@ -48,14 +56,14 @@ def laser_geometry(spec: Spec, nominal: bool = False) -> LaserGeometry:
     )
 
 
-def nominal_wall_radius(spec: Spec) -> float:
+def nominal_wall_radius(spec: LaserScene) -> float:
     """Distance from the axis to the wall the stripe width is specified on: the nominal
     half size where the pipe starts (m)."""
     pipe = spec.pipe
     return (pipe.diameter or min(pipe.width, pipe.height)) / 2
 
 
-def sheet_sigma(spec: Spec) -> float:
+def sheet_sigma(spec: LaserScene) -> float:
     """σ of the sheet's Gaussian in the angle from the laser axis (rad).
 
     A ray at β from the axis meets a cylinder of radius R at z = R / tan β, so a change
@@ -100,7 +108,7 @@ def cylinder_hits(geom: LaserGeometry, phi: np.ndarray, radius: float) -> np.nda
     return o + t[:, None] * d
 
 
-def _seen(spec: Spec, pts: np.ndarray) -> np.ndarray:
+def _seen(spec: LaserScene, pts: np.ndarray) -> np.ndarray:
     """Whether camera-frame points fall inside the camera's image (on an axial probe)."""
     cam = camera_from_spec(spec.probe.camera)
     x, y, z = pts.T
@@ -115,7 +123,7 @@ def _seen(spec: Spec, pts: np.ndarray) -> np.ndarray:
         return ok & (np.arctan2(np.hypot(x, y), z) <= cam.max_theta) & inside
 
 
-def laser_wall_check(spec: Spec) -> str | None:
+def laser_wall_check(spec: LaserScene) -> str | None:
     """Why the laser cannot light the wall where the camera sees it, or None.
 
     Checked on the nominal cylinder (the pipe's smallest and largest half size) with the
