@@ -63,6 +63,10 @@ class Conf(StageConf):
     OpenCV's is about 2.8 times faster on this machine; see docs/videoscope-unwrap.md
     (Cost) for what it does to a whole run.
     fill_rounds / fill_max_frames: gap filling (see `main`).
+    fill_from: where mapping starts again after a gap is filled: from the largest model
+    of the round before ("largest", COLMAP's mapper given it as its input model, so
+    only the frames outside it are registered) or from nothing ("scratch"; the whole
+    mapping again).
     pairing: which frames are matched: those within `overlap` in video order, or every
     pair (`exhaustive`, for an unordered photo set such as a ring around an object);
     guided_matching: COLMAP's matching again under each pair's two-view geometry.
@@ -115,6 +119,7 @@ class Conf(StageConf):
     peak_threshold: float = Field(0.02 / 3, gt=0)  # COLMAP's
     fill_rounds: int = Field(2, ge=0)
     fill_max_frames: int = Field(200, ge=0)
+    fill_from: Literal["largest", "scratch"] = "largest"
     threads: int = Field(-1, ge=-1)
     ba_global_ratio: float = Field(1.1, gt=1)
     join_window: int = Field(0, ge=0)
@@ -228,7 +233,9 @@ def _match(conf: Conf, db: Path) -> None:
     pycolmap.match_sequential(db, matching_options=matching, pairing_options=pairing)
 
 
-def _map(conf: Conf, db: Path, images: Path, models: Path) -> dict:
+def _map(conf: Conf, db: Path, images: Path, models: Path, start: Path | None = None) -> dict:
+    """The models mapped from the database; the incremental mapper goes on from the model
+    in `start` where one is given."""
     if conf.mapper == "global":
         options = pycolmap.GlobalPipelineOptions()
         options.num_threads = held_to(conf.threads)
@@ -251,7 +258,9 @@ def _map(conf: Conf, db: Path, images: Path, models: Path) -> dict:
     options.ba_global_frames_ratio = options.ba_global_points_ratio = conf.ba_global_ratio
     options.random_seed = 0  # reproducible runs
     options.num_threads = held_to(conf.threads)
-    return pycolmap.incremental_mapping(db, images, models, options=options)
+    return pycolmap.incremental_mapping(
+        db, images, models, options=options, input_path="" if start is None else start
+    )
 
 
 def gaps(all_names: list[str], model_of: dict[str, int], margin: int = 1) -> list[tuple]:
@@ -428,8 +437,9 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
 
     Where mapping leaves frames out (the model splits, or frames fail to register), the
     video frames between the registered ones around each gap are added, matched and
-    mapping runs again (`fill_rounds` times at most): denser frames where the scene is
-    hard, as 000 and 001 advise for shaky footage.
+    mapping runs again (`fill_rounds` times at most), from the largest model so far
+    (`fill_from`): denser frames where the scene is hard, as 000 and 001 advise for
+    shaky footage.
     """
     out_dir = Path(out_dir)
     camera = read_camera(inputs["camera"])
@@ -444,6 +454,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     timings: dict[str, float] = {"extract": 0.0, "match": 0.0, "map": 0.0}
     filled: list[str] = []
     new_names: list[str] = []
+    start: Path | None = None
     for round_ in range(conf.fill_rounds + 1):
         with timed(timings, "extract", add=True):
             prepare_detection(conf, images, work / "detect", new_names)
@@ -453,7 +464,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
         models_dir = work / f"models-{round_}"
         models_dir.mkdir()
         with timed(timings, "map", add=True):
-            models = _map(conf, db, images, models_dir)
+            models = _map(conf, db, images, models_dir, start)
         best = max(models.values(), key=lambda r: r.num_reg_images(), default=None)
         model_of = {r.images[i].name: m for m, r in models.items() for i in r.reg_image_ids()}
         todo = gaps(frame_names(images), model_of) if best else []
@@ -463,6 +474,10 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
         if not new_names:
             break
         filled += new_names
+        if conf.fill_from == "largest" and conf.mapper == "incremental":
+            start = models_dir / "largest"
+            start.mkdir()
+            best.write(start)
         log.info(
             "sfm: %d models %s; adding %d video frames in %d gap(s)",
             len(models),
@@ -484,6 +499,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
         "models": sizes,
         "pieces": model_pieces(models.values(), frame_names(images)),
         "filled_frames": filled,
+        "fill_from": conf.fill_from if conf.mapper == "incremental" else "scratch",
         "timings_s": timings,
         "mapper": conf.mapper,
         "threads": held_to(conf.threads),  # -1: every core

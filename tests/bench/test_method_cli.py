@@ -265,3 +265,38 @@ def test_stitch_makes_the_strips_unwrap_writes_and_caches_them_faithfully(tiny_r
     kept, remade = (read_png(tmp_path / n / "panorama.png") for n in ("kept", "remade"))
     assert np.array_equal(kept, remade) and np.array_equal(kept, read_png(run / "panorama.png"))
     assert not (run / "unwrap").exists()  # the method's own preset writes no strip images
+
+
+def test_mapping_after_a_gap_goes_on_from_the_model_it_is_given(tiny_run, tmp_path):
+    """Gap filling maps again from the largest model (sfm.fill_from): the frames of the
+    model given keep their place, the others are registered to it."""
+    import pycolmap
+
+    from pipeline import sfm
+
+    out, _ = tiny_run
+    run = out / "run"
+    shutil.copy(run / "sfm" / "database.db", tmp_path / "database.db")
+    start = pycolmap.Reconstruction(run / "sfm" / "model")
+    ids = sorted(start.reg_image_ids(), key=lambda i: start.images[i].name)
+    for i in ids[len(ids) // 2 :]:
+        start.deregister_frame(start.images[i].frame_id)
+    (tmp_path / "start").mkdir()
+    start.write(tmp_path / "start")
+    (tmp_path / "models").mkdir()
+    conf = sfm.confs["sequential-incremental"].model_copy(update={"threads": 1})
+    models = sfm._map(
+        conf,
+        tmp_path / "database.db",
+        run / "sfm" / "images",
+        tmp_path / "models",
+        tmp_path / "start",
+    )
+    best = max(models.values(), key=lambda r: r.num_reg_frames())
+    assert best.num_reg_frames() == len(ids)
+    kept = ids[: len(ids) // 2]
+    before = np.array([start.images[i].projection_center() for i in kept])
+    after = np.array([best.images[i].projection_center() for i in kept])
+    spread = np.linalg.norm(before - before.mean(axis=0), axis=1).max()
+    # The same gauge, not a new one: a fresh map would place and scale them anew.
+    assert np.abs(after - before).max() < 0.02 * spread
