@@ -63,6 +63,12 @@ class Conf(StageConf):
     OpenCV's is about 2.8 times faster on this machine; see docs/videoscope-unwrap.md
     (Cost) for what it does to a whole run.
     fill_rounds / fill_max_frames: gap filling (see `main`).
+    guided_fallback: where frames stay out of the model and the video has no frame left
+    to add around them, every pair is matched again under its two-view geometry (COLMAP's
+    guided matching) and mapping runs once more from scratch; that model is kept where it
+    registers more frames. On `tiny` at 4 spp, seed 18, 14 of 20 frames became 20 of 20.
+    Not always on: at seeds 13-17, where every frame registers without it, guided
+    matching raised the ATE from 0.06-0.32 mm to 0.32-0.50 mm.
     fill_from: where mapping starts again after a gap is filled: from the largest model
     of the round before ("largest", COLMAP's mapper given it as its input model, so
     only the frames outside it are registered) or from nothing ("scratch"; the whole
@@ -120,6 +126,7 @@ class Conf(StageConf):
     fill_rounds: int = Field(2, ge=0)
     fill_max_frames: int = Field(200, ge=0)
     fill_from: Literal["largest", "scratch"] = "largest"
+    guided_fallback: bool = True
     threads: int = Field(-1, ge=-1)
     ba_global_ratio: float = Field(1.1, gt=1)
     join_window: int = Field(0, ge=0)
@@ -221,10 +228,10 @@ def _extract_opencv(conf: Conf, db: Path, images: Path, reader, names: list[str]
         database.close()
 
 
-def _match(conf: Conf, db: Path) -> None:
+def _match(conf: Conf, db: Path, guided: bool = False) -> None:
     matching = pycolmap.FeatureMatchingOptions()
     matching.num_threads = held_to(conf.threads)
-    matching.guided_matching = conf.guided_matching
+    matching.guided_matching = conf.guided_matching or guided
     if conf.pairing == "exhaustive":
         pycolmap.match_exhaustive(db, matching_options=matching)
         return
@@ -261,6 +268,11 @@ def _map(conf: Conf, db: Path, images: Path, models: Path, start: Path | None = 
     return pycolmap.incremental_mapping(
         db, images, models, options=options, input_path="" if start is None else start
     )
+
+
+def registered(model: pycolmap.Reconstruction | None) -> int:
+    """Frames registered in `model` (0 for none)."""
+    return 0 if model is None else model.num_reg_images()
 
 
 def gaps(all_names: list[str], model_of: dict[str, int], margin: int = 1) -> list[tuple]:
@@ -439,7 +451,8 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     video frames between the registered ones around each gap are added, matched and
     mapping runs again (`fill_rounds` times at most), from the largest model so far
     (`fill_from`): denser frames where the scene is hard, as 000 and 001 advise for
-    shaky footage.
+    shaky footage. Where frames stay out and there is no video frame left to add, every
+    pair is matched again, guided, and mapped once more (`guided_fallback`).
     """
     out_dir = Path(out_dir)
     camera = read_camera(inputs["camera"])
@@ -454,25 +467,49 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     timings: dict[str, float] = {"extract": 0.0, "match": 0.0, "map": 0.0}
     filled: list[str] = []
     new_names: list[str] = []
+    fallback = None
     start: Path | None = None
+    guided, unguided = False, None  # unguided: the models before the guided fallback
     for round_ in range(conf.fill_rounds + 1):
-        with timed(timings, "extract", add=True):
-            prepare_detection(conf, images, work / "detect", new_names)
-            _extract(conf, db, work / "detect", camera, new_names)
+        if round_ == 0 or new_names:
+            with timed(timings, "extract", add=True):
+                prepare_detection(conf, images, work / "detect", new_names)
+                _extract(conf, db, work / "detect", camera, new_names)
         with timed(timings, "match", add=True):
-            _match(conf, db)
+            _match(conf, db, guided)
         models_dir = work / f"models-{round_}"
         models_dir.mkdir()
         with timed(timings, "map", add=True):
             models = _map(conf, db, images, models_dir, start)
         best = max(models.values(), key=lambda r: r.num_reg_images(), default=None)
+        if unguided is not None:
+            kept = registered(best) > registered(unguided[1])
+            log.info(
+                "sfm: guided matching: %d frames registered, %s",
+                registered(best),
+                "kept" if kept else "not kept",
+            )
+            if not kept:
+                models, best = unguided
+            fallback = "kept" if kept else "not kept"
+            break
         model_of = {r.images[i].name: m for m, r in models.items() for i in r.reg_image_ids()}
         todo = gaps(frame_names(images), model_of) if best else []
         if not todo or round_ == conf.fill_rounds:
             break
         new_names = fill_gaps(inputs["video"], images, todo, conf.fill_max_frames)
         if not new_names:
-            break
+            if not conf.guided_fallback or conf.guided_matching:
+                break
+            log.info(
+                "sfm: %d frames left out, no video frame to add: matching again, guided",
+                len(frame_names(images)) - registered(best),
+            )
+            guided, unguided, start = True, (models, best), None
+            with pycolmap.Database.open(db) as database:
+                database.clear_matches()
+                database.clear_two_view_geometries()
+            continue
         filled += new_names
         if conf.fill_from == "largest" and conf.mapper == "incremental":
             start = models_dir / "largest"
@@ -500,6 +537,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
         "pieces": model_pieces(models.values(), frame_names(images)),
         "filled_frames": filled,
         "fill_from": conf.fill_from if conf.mapper == "incremental" else "scratch",
+        "guided_fallback": fallback,  # None where not tried
         "timings_s": timings,
         "mapper": conf.mapper,
         "threads": held_to(conf.threads),  # -1: every core

@@ -300,3 +300,52 @@ def test_mapping_after_a_gap_goes_on_from_the_model_it_is_given(tiny_run, tmp_pa
     spread = np.linalg.norm(before - before.mean(axis=0), axis=1).max()
     # The same gauge, not a new one: a fresh map would place and scale them anew.
     assert np.abs(after - before).max() < 0.02 * spread
+
+
+def test_frames_left_out_with_no_video_frame_to_add_are_matched_again_guided(
+    tiny_run, tmp_path, monkeypatch
+):
+    """Plumbing of sfm.guided_fallback: the first mapping is made to leave the last
+    frames out (every frame of `tiny`'s video is extracted already, so there is nothing to
+    fill); then every pair is matched again, guided, and mapped from scratch, and that
+    model is kept because it registers more. (On a real left-out case, `tiny` at seed 18,
+    it took 14 of 20 frames to 20: docs/videoscope-unwrap.md.)"""
+    from pipeline import sfm
+
+    out, _ = tiny_run
+    run = out / "run"
+    real_map, real_match = sfm._map, sfm._match
+    calls: list[bool] = []
+
+    def first_map_leaves_frames_out(conf, db, images, models, start=None):
+        result = real_map(conf, db, images, models, start)
+        if len(calls) == 1:  # the first, unguided round
+            best = max(result.values(), key=lambda r: r.num_reg_frames())
+            ids = sorted(best.reg_image_ids(), key=lambda i: best.images[i].name)
+            for i in ids[-5:]:
+                best.deregister_frame(best.images[i].frame_id)
+        return result
+
+    def match(conf, db, guided=False):
+        calls.append(guided)
+        real_match(conf, db, guided)
+
+    monkeypatch.setattr(sfm, "_map", first_map_leaves_frames_out)
+    monkeypatch.setattr(sfm, "_match", match)
+    inputs = {
+        "frames": run / "frames",
+        "camera": run / "camera.json",
+        "video": out / "dataset" / "observed" / "video.mp4",
+    }
+    conf = sfm.confs["sequential-incremental"].model_copy(update={"threads": 1})
+    sfm.main(conf, inputs, tmp_path)
+    record = json.loads((tmp_path / "sfm.json").read_text())
+    assert calls == [False, True]
+    assert record["guided_fallback"] == "kept" and record["filled_frames"] == []
+    assert record["registered_fraction"] == 1.0
+    # Without the fallback the left-out frames stay out.
+    calls.clear()
+    sfm.main(conf.model_copy(update={"guided_fallback": False}), inputs, tmp_path / "off")
+    record = json.loads((tmp_path / "off" / "sfm.json").read_text())
+    assert calls == [False] and record["guided_fallback"] is None
+    assert record["registered_fraction"] == 15 / 20
