@@ -469,29 +469,24 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     new_names: list[str] = []
     fallback = None
     start: Path | None = None
-    guided, unguided = False, None  # unguided: the models before the guided fallback
+    unguided = None  # (models, best) before the guided fallback, once it is tried
     for round_ in range(conf.fill_rounds + 1):
         if round_ == 0 or new_names:
             with timed(timings, "extract", add=True):
                 prepare_detection(conf, images, work / "detect", new_names)
                 _extract(conf, db, work / "detect", camera, new_names)
         with timed(timings, "match", add=True):
-            _match(conf, db, guided)
+            _match(conf, db, guided=unguided is not None)
         models_dir = work / f"models-{round_}"
         models_dir.mkdir()
         with timed(timings, "map", add=True):
             models = _map(conf, db, images, models_dir, start)
         best = max(models.values(), key=lambda r: r.num_reg_images(), default=None)
         if unguided is not None:
-            kept = registered(best) > registered(unguided[1])
-            log.info(
-                "sfm: guided matching: %d frames registered, %s",
-                registered(best),
-                "kept" if kept else "not kept",
-            )
-            if not kept:
+            fallback = "kept" if registered(best) > registered(unguided[1]) else "not kept"
+            log.info("sfm: guided matching: %d frames registered, %s", registered(best), fallback)
+            if fallback == "not kept":
                 models, best = unguided
-            fallback = "kept" if kept else "not kept"
             break
         model_of = {r.images[i].name: m for m, r in models.items() for i in r.reg_image_ids()}
         todo = gaps(frame_names(images), model_of) if best else []
@@ -505,7 +500,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
                 "sfm: %d frames left out, no video frame to add: matching again, guided",
                 len(frame_names(images)) - registered(best),
             )
-            guided, unguided, start = True, (models, best), None
+            unguided, start = (models, best), None
             with pycolmap.Database.open(db) as database:
                 database.clear_matches()
                 database.clear_two_view_geometries()
