@@ -68,7 +68,9 @@ class Conf(StageConf):
     guided matching) and mapping runs once more from scratch; that model is kept where it
     registers more frames. On `tiny` at 4 spp, seed 18, 14 of 20 frames became 20 of 20.
     Not always on: at seeds 13-17, where every frame registers without it, guided
-    matching raised the ATE from 0.06-0.32 mm to 0.32-0.50 mm.
+    matching raised the ATE from 0.06-0.32 mm to 0.32-0.50 mm. Off by default: on
+    stress-stainless-shake it matched for 213 s instead of 35 s to register one frame
+    more (54 against 53 of 94) at an ATE of 1.15 against 0.82 mm.
     fill_from: where mapping starts again after a gap is filled: from the largest model
     of the round before ("largest", COLMAP's mapper given it as its input model, so
     only the frames outside it are registered) or from nothing ("scratch"; the whole
@@ -126,7 +128,7 @@ class Conf(StageConf):
     fill_rounds: int = Field(2, ge=0)
     fill_max_frames: int = Field(200, ge=0)
     fill_from: Literal["largest", "scratch"] = "largest"
-    guided_fallback: bool = True
+    guided_fallback: bool = False
     threads: int = Field(-1, ge=-1)
     ba_global_ratio: float = Field(1.1, gt=1)
     join_window: int = Field(0, ge=0)

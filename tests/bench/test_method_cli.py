@@ -337,7 +337,9 @@ def test_frames_left_out_with_no_video_frame_to_add_are_matched_again_guided(
         "camera": run / "camera.json",
         "video": out / "dataset" / "observed" / "video.mp4",
     }
-    conf = sfm.confs["sequential-incremental"].model_copy(update={"threads": 1})
+    conf = sfm.confs["sequential-incremental"].model_copy(
+        update={"threads": 1, "guided_fallback": True}
+    )
     sfm.main(conf, inputs, tmp_path)
     record = json.loads((tmp_path / "sfm.json").read_text())
     assert calls == [False, True]
