@@ -63,14 +63,17 @@ class Conf(StageConf):
     OpenCV's is about 2.8 times faster on this machine; see docs/videoscope-unwrap.md
     (Cost) for what it does to a whole run.
     fill_rounds / fill_max_frames: gap filling (see `main`).
-    guided_fallback: where frames stay out of the model and the video has no frame left
-    to add around them, every pair is matched again under its two-view geometry (COLMAP's
-    guided matching) and mapping runs once more from scratch; that model is kept where it
-    registers more frames. On `tiny` at 4 spp, seed 18, 14 of 20 frames became 20 of 20.
-    Not always on: at seeds 13-17, where every frame registers without it, guided
-    matching raised the ATE from 0.06-0.32 mm to 0.32-0.50 mm. Off by default: on
-    stress-stainless-shake it matched for 213 s instead of 35 s to register one frame
-    more (54 against 53 of 94) at an ATE of 1.15 against 0.82 mm.
+    guided_fallback: where frames are in no model and the video has no frame left to add
+    around them, the pairs with such a frame are matched again under their two-view
+    geometry (COLMAP's guided matching) and mapping goes on from the largest model; the
+    result is kept where it registers more frames. On `tiny` at 4 spp, seed 18, 14 of 20
+    frames became 20 of 20. Not matching guided from the start: at seeds 13-17, where
+    every frame registers without it, guided matching of every pair raised the ATE from
+    0.06-0.32 mm to 0.32-0.50 mm. Frames in another model than the largest (a split) are
+    left to joining (`join_window`): matching again every pair with a frame outside the
+    largest model cost stress-stainless-shake 213 s of matching instead of 35 s for one
+    frame more. guided_max_share: not tried where the pairs to match again are more than
+    this share of all matched pairs (a guided pair costs 3-5 unguided ones).
     fill_from: where mapping starts again after a gap is filled: from the largest model
     of the round before ("largest", COLMAP's mapper given it as its input model, so
     only the frames outside it are registered) or from nothing ("scratch"; the whole
@@ -128,7 +131,8 @@ class Conf(StageConf):
     fill_rounds: int = Field(2, ge=0)
     fill_max_frames: int = Field(200, ge=0)
     fill_from: Literal["largest", "scratch"] = "largest"
-    guided_fallback: bool = False
+    guided_fallback: bool = True
+    guided_max_share: float = Field(0.5, ge=0, le=1)
     threads: int = Field(-1, ge=-1)
     ba_global_ratio: float = Field(1.1, gt=1)
     join_window: int = Field(0, ge=0)
@@ -270,6 +274,51 @@ def _map(conf: Conf, db: Path, images: Path, models: Path, start: Path | None = 
     return pycolmap.incremental_mapping(
         db, images, models, options=options, input_path="" if start is None else start
     )
+
+
+def write_start(model: pycolmap.Reconstruction, models_dir: Path) -> Path:
+    """`model` written where the next mapping round starts from."""
+    start = models_dir / "largest"
+    start.mkdir()
+    model.write(start)
+    return start
+
+
+def pairs_of_unregistered(db: Path, models: dict) -> tuple[list, int]:
+    """The matched pairs (image ids) with a frame in no model, and how many pairs are
+    matched in all. (Frames in another model than the largest are a split, which
+    `join_pieces` is for.)"""
+    inside = {r.images[i].name for r in models.values() for i in r.reg_image_ids()}
+    with pycolmap.Database.open(db) as database:
+        images = database.read_all_images()
+        out = {im.image_id for im in images if im.name not in inside}
+        pairs = [
+            (a, im.image_id)
+            for a in out
+            for im in images
+            if not (im.image_id in out and im.image_id <= a)  # each pair once
+            and database.exists_matches(a, im.image_id)
+        ]
+        return pairs, database.num_matched_image_pairs()
+
+
+def forget_pairs(db: Path, pairs: list) -> None:
+    """Delete the matches and two-view geometries of `pairs`, so that matching again
+    does those pairs only."""
+    with pycolmap.Database.open(db) as database:
+        for a, b in pairs:
+            database.delete_matches(a, b)
+            database.delete_two_view_geometry(a, b)
+
+
+def distinct(models: dict) -> dict:
+    """`models` less those whose frames all lie in a larger one: given a model to start
+    from, COLMAP's mapper returns it as it was beside a new model where it could not
+    extend it and a new one took in its frames again."""
+    names = {m: {r.images[i].name for i in r.reg_image_ids()} for m, r in models.items()}
+    order = sorted(models, key=lambda m: len(names[m]), reverse=True)
+    kept = [m for k, m in enumerate(order) if not any(names[m] <= names[o] for o in order[:k])]
+    return {m: models[m] for m in kept}
 
 
 def registered(model: pycolmap.Reconstruction | None) -> int:
@@ -453,8 +502,8 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     video frames between the registered ones around each gap are added, matched and
     mapping runs again (`fill_rounds` times at most), from the largest model so far
     (`fill_from`): denser frames where the scene is hard, as 000 and 001 advise for
-    shaky footage. Where frames stay out and there is no video frame left to add, every
-    pair is matched again, guided, and mapped once more (`guided_fallback`).
+    shaky footage. Where frames stay out and there is no video frame left to add, their
+    pairs are matched again, guided, and mapping goes on once more (`guided_fallback`).
     """
     out_dir = Path(out_dir)
     camera = read_camera(inputs["camera"])
@@ -470,6 +519,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
     filled: list[str] = []
     new_names: list[str] = []
     fallback = None
+    guided_pairs = 0
     start: Path | None = None
     unguided = None  # (models, best) before the guided fallback, once it is tried
     for round_ in range(conf.fill_rounds + 1):
@@ -482,7 +532,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
         models_dir = work / f"models-{round_}"
         models_dir.mkdir()
         with timed(timings, "map", add=True):
-            models = _map(conf, db, images, models_dir, start)
+            models = distinct(_map(conf, db, images, models_dir, start))
         best = max(models.values(), key=lambda r: r.num_reg_images(), default=None)
         if unguided is not None:
             fallback = "kept" if registered(best) > registered(unguided[1]) else "not kept"
@@ -498,20 +548,27 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
         if not new_names:
             if not conf.guided_fallback or conf.guided_matching:
                 break
+            pairs, n_pairs = pairs_of_unregistered(db, models)
+            guided_pairs = len(pairs)
+            left_out = len(frame_names(images)) - registered(best)
+            if not pairs or guided_pairs > conf.guided_max_share * n_pairs:
+                fallback = f"not tried: {guided_pairs} of {n_pairs} pairs with a frame in no model"
+                log.info(
+                    "sfm: %d frames left out; guided matching not tried (%s)", left_out, fallback
+                )
+                break
             log.info(
-                "sfm: %d frames left out, no video frame to add: matching again, guided",
-                len(frame_names(images)) - registered(best),
+                "sfm: %d frames left out, none to add: their %d pairs matched again, guided",
+                left_out,
+                guided_pairs,
             )
-            unguided, start = (models, best), None
-            with pycolmap.Database.open(db) as database:
-                database.clear_matches()
-                database.clear_two_view_geometries()
+            unguided = (models, best)
+            forget_pairs(db, pairs)
+            start = write_start(best, models_dir)
             continue
         filled += new_names
         if conf.fill_from == "largest" and conf.mapper == "incremental":
-            start = models_dir / "largest"
-            start.mkdir()
-            best.write(start)
+            start = write_start(best, models_dir)
         log.info(
             "sfm: %d models %s; adding %d video frames in %d gap(s)",
             len(models),
@@ -535,6 +592,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
         "filled_frames": filled,
         "fill_from": conf.fill_from if conf.mapper == "incremental" else "scratch",
         "guided_fallback": fallback,  # None where not tried
+        "guided_pairs": guided_pairs,
         "timings_s": timings,
         "mapper": conf.mapper,
         "threads": held_to(conf.threads),  # -1: every core

@@ -302,14 +302,29 @@ def test_mapping_after_a_gap_goes_on_from_the_model_it_is_given(tiny_run, tmp_pa
     assert np.abs(after - before).max() < 0.02 * spread
 
 
+def matched_pairs(db) -> set[frozenset]:
+    """The pairs of frame names with matches in a COLMAP database."""
+    import pycolmap
+
+    with pycolmap.Database.open(db) as database:
+        names = {im.image_id: im.name for im in database.read_all_images()}
+        return {
+            frozenset((names[a], names[b]))
+            for a in names
+            for b in names
+            if a < b and database.exists_matches(a, b)
+        }
+
+
 def test_frames_left_out_with_no_video_frame_to_add_are_matched_again_guided(
     tiny_run, tmp_path, monkeypatch
 ):
     """Plumbing of sfm.guided_fallback: the first mapping is made to leave the last
     frames out (every frame of `tiny`'s video is extracted already, so there is nothing to
-    fill); then every pair is matched again, guided, and mapped from scratch, and that
-    model is kept because it registers more. (On a real left-out case, `tiny` at seed 18,
-    it took 14 of 20 frames to 20: docs/videoscope-unwrap.md.)"""
+    fill); then the pairs with a left-out frame, and only those, are matched again,
+    guided, mapping goes on from the model, and the result is kept because it registers
+    more. (On a real left-out case, `tiny` at seed 18, it took 14 of 20 frames to 20:
+    docs/videoscope-unwrap.md.)"""
     from pipeline import sfm
 
     out, _ = tiny_run
@@ -326,9 +341,14 @@ def test_frames_left_out_with_no_video_frame_to_add_are_matched_again_guided(
                 best.deregister_frame(best.images[i].frame_id)
         return result
 
+    pairs: dict[str, set] = {}  # after the first matching; as the guided one begins
+
     def match(conf, db, guided=False):
         calls.append(guided)
+        if guided:
+            pairs["at_guided"] = matched_pairs(db)
         real_match(conf, db, guided)
+        pairs.setdefault("first", matched_pairs(db))
 
     monkeypatch.setattr(sfm, "_map", first_map_leaves_frames_out)
     monkeypatch.setattr(sfm, "_match", match)
@@ -344,7 +364,18 @@ def test_frames_left_out_with_no_video_frame_to_add_are_matched_again_guided(
     record = json.loads((tmp_path / "sfm.json").read_text())
     assert calls == [False, True]
     assert record["guided_fallback"] == "kept" and record["filled_frames"] == []
-    assert record["registered_fraction"] == 1.0
+    assert record["registered_fraction"] == 1.0 and record["models"] == [20]
+    # The pairs matched again are those with one of the five left-out frames.
+    left_out = set(sorted(record["registered"])[-5:])
+    again = pairs["first"] - pairs["at_guided"]
+    assert again == {p for p in pairs["first"] if p & left_out}
+    assert record["guided_pairs"] == len(again) > 0
+    # Where those pairs are too large a share of all, the fallback is not tried.
+    calls.clear()
+    sfm.main(conf.model_copy(update={"guided_max_share": 0.05}), inputs, tmp_path / "capped")
+    record = json.loads((tmp_path / "capped" / "sfm.json").read_text())
+    assert calls == [False] and record["guided_fallback"].startswith("not tried")
+    assert record["registered_fraction"] == 15 / 20
     # Without the fallback the left-out frames stay out.
     calls.clear()
     sfm.main(conf.model_copy(update={"guided_fallback": False}), inputs, tmp_path / "off")
