@@ -282,3 +282,20 @@ def test_piece_bends_tell_a_rigidly_placed_piece_from_a_bent_one():
     assert bends[0] > 0.02 and bends[1] < 1e-9
     # A piece with too few frames in the joined model is left out.
     assert piece_bends([piece_a], dict(list(joined.items())[:3])) == []
+
+
+def test_distinct_drops_a_model_whose_frames_all_lie_in_a_larger_one():
+    """Given a model to start from, COLMAP's mapper can return it unchanged beside a new
+    model that took its frames in again; only the new one is a piece of the video."""
+    from pipeline.sfm import distinct
+
+    class Model:  # the two things `distinct` reads of a pycolmap.Reconstruction
+        def __init__(self, frames):
+            self.images = {k: type("Image", (), {"name": f"{k:06d}.png"}) for k in frames}
+
+        def reg_image_ids(self):
+            return list(self.images)
+
+    start, grown, other = Model(range(14)), Model(range(20)), Model(range(18, 30))
+    assert list(distinct({0: start, 1: grown, 2: other})) == [1, 2]  # a shared frame stays
+    assert list(distinct({0: grown, 1: Model(range(20))})) == [0]  # the same frames: one
