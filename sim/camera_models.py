@@ -127,6 +127,22 @@ def project(cam: CameraModel, x: Any, y: Any, z: Any, xp: SimpleNamespace = NUMP
     raise ValueError(f"unsupported camera model {cam.model}")
 
 
+def project_inside(cam: CameraModel, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (K, 2) of camera-frame points (K, 3) and whether each falls inside the image:
+    in front of a pinhole, within a fisheye's image circle; anywhere for a 360° camera."""
+    x, y, z = np.asarray(pts, np.float64).T
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u, v = project(cam, x, y, z)
+        if cam.model == "EQUIRECTANGULAR":
+            return np.stack([u, v], -1), np.isfinite(u) & np.isfinite(v)
+        inside = np.isfinite(u) & (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+        if cam.model == "PINHOLE":
+            inside &= z > 0
+        elif cam.model == "OPENCV_FISHEYE":
+            inside &= np.arctan2(np.hypot(x, y), z) <= cam.max_theta
+    return np.stack([u, v], -1), inside
+
+
 def pixel_rays(cam: CameraModel) -> tuple[np.ndarray, np.ndarray]:
     """Unit rays through every pixel centre, (H, W, 3), and their validity (H, W)."""
     v, u = np.meshgrid(np.arange(cam.height) + 0.5, np.arange(cam.width) + 0.5, indexing="ij")

@@ -20,7 +20,7 @@ import numpy as np
 
 from formats.laser import Laser as LaserGeometry
 
-from .camera_models import camera_from_spec, project
+from .camera_models import camera_from_spec, project_inside
 
 
 class LaserScene(Protocol):
@@ -110,17 +110,7 @@ def cylinder_hits(geom: LaserGeometry, phi: np.ndarray, radius: float) -> np.nda
 
 def _seen(spec: LaserScene, pts: np.ndarray) -> np.ndarray:
     """Whether camera-frame points fall inside the camera's image (on an axial probe)."""
-    cam = camera_from_spec(spec.probe.camera)
-    x, y, z = pts.T
-    ok = np.isfinite(z)
-    if cam.model == "EQUIRECTANGULAR":
-        return ok
-    with np.errstate(invalid="ignore"):
-        u, v = project(cam, x, y, z)
-        inside = (u >= 0) & (u <= cam.width) & (v >= 0) & (v <= cam.height)
-        if cam.model == "PINHOLE":
-            return ok & (z > 0) & inside
-        return ok & (np.arctan2(np.hypot(x, y), z) <= cam.max_theta) & inside
+    return project_inside(camera_from_spec(spec.probe.camera), pts)[1]
 
 
 def laser_wall_check(spec: LaserScene) -> str | None:

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from .camera_models import DualFisheye, pixel_rays, project
+from .camera_models import DualFisheye, pixel_rays, project_inside
 from .denoise import denoise_radiance
 from .geometry import TriMesh
 from .laser import laser_geometry, ray_directions, sheet_sigma
@@ -380,7 +380,7 @@ class MitsubaScene:
         t = self._intersect(apex, dirs)
         points = apex + np.where(np.isfinite(t), t, np.nan)[:, None] * dirs
         cam_pts = (points - centre) @ rot
-        pixels, inside = _project_inside(self.model.camera, cam_pts)
+        pixels, inside = project_inside(self.model.camera, cam_pts)
         # Hidden if a surface lies between the camera and the point (float32 rays: a
         # tolerance of 10 µm plus 1e-4 of the distance).
         to = points - centre
@@ -391,19 +391,6 @@ class MitsubaScene:
             hit = self._intersect(centre, to[ok] / dist[ok, None])
             seen[ok] = hit >= dist[ok] * (1 - 1e-4) - 1e-5
         return {"phi": phi, "points": points, "pixels": pixels, "visible": seen}
-
-
-def _project_inside(cam, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels (K, 2) of camera-frame points and whether they fall inside the image."""
-    x, y, z = pts.T
-    with np.errstate(invalid="ignore", divide="ignore"):
-        u, v = project(cam, x, y, z)
-        inside = np.isfinite(u) & (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
-        if cam.model == "PINHOLE":
-            inside &= z > 0
-        elif cam.model == "OPENCV_FISHEYE":
-            inside &= np.arctan2(np.hypot(x, y), z) <= cam.max_theta
-    return np.stack([u, v], -1), inside
 
 
 class BoardScene:
