@@ -172,6 +172,16 @@ METRICS: tuple[MetricInfo, ...] = (
         trend=True,
     ),
     _m(
+        "surface.panorama_coverage_seen",
+        "1",
+        "higher",
+        "Share of the traversed true wall some video frame imaged (true poses and camera, "
+        "image circle and the wall's own occlusion) that the panorama covers: what a method "
+        "lost, apart from the wall no frame saw (seen_share).",
+        window="global (s, θ) shift onto the truth atlas",
+        label="panorama coverage of the seen wall",
+    ),
+    _m(
         "surface.panorama_mesh_ratio",
         "1",
         "none",

@@ -413,6 +413,7 @@ DIFFICULTY_METRICS = (
     "trajectory.registered_fraction",
     "trajectory.ate_rmse_sim3",
     "surface.panorama_coverage",
+    "surface.panorama_coverage_seen",
 )
 BREAKING_REGISTERED = 0.9  # registered fraction (median over seeds) below this: broken
 

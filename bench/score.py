@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from formats.threads import hold_libraries
+from sim.camera_models import CameraModel
 
 from . import catalogue
 from .catalogue import Metric
@@ -36,7 +37,7 @@ from .geometry import (
 )
 from .metrics import calibration as cal_metrics
 from .metrics import panorama as pano_metrics
-from .metrics import profile
+from .metrics import profile, visibility
 from .metrics.surface import (
     distance_stats,
     mesh_area,
@@ -66,6 +67,9 @@ PATCH_PX, STRIDE_PX = 48, 32
 # A found run belongs to a hole or slot when its centre lies within the defect's extent
 # widened by this (a few scan lines and half a 0.5 mm robot step).
 PROFILE_DEFECT_MARGIN_M = 0.5e-3
+# Cells of the traversed wall checked for having been seen by a frame, about: blocks of
+# a few panorama pixels (four wall samples each), so the check costs seconds.
+SEEN_CELLS = 40_000
 
 
 @dataclass
@@ -285,6 +289,26 @@ def geometry_metrics(
 # --------------------------------------------------------------------------- panorama
 
 
+def seen_wall_fraction(
+    truth: Truth, s_range, px_per_m: float, width: int, row0: int, shape: tuple[int, int]
+) -> np.ndarray | None:
+    """How much of each cell of the traversed wall's grid (rows from atlas row `row0`, at
+    `px_per_m`, `width` columns) some video frame imaged (bench.metrics.visibility), in
+    blocks of about SEEN_CELLS in all; None without the true camera."""
+    if truth.camera is None or not len(truth.poses) or not shape[0] * shape[1]:
+        return None
+    c = truth.camera
+    camera = CameraModel(c["model"], c["width"], c["height"], tuple(c["params"]), truth.max_theta)
+    block = max(1, math.ceil(math.sqrt(shape[0] * shape[1] / SEEN_CELLS)))
+    points, _ = truth_wall_samples(truth, *s_range, spacing=block / px_per_m / 2)
+    poses = truth.poses[visibility.frames_to_check(len(truth.poses))]
+    seen = visibility.seen_points(points, poses, camera, visibility.mesh_caster(*truth.surface()))
+    s = truth.project_to_centreline(points)
+    rows = np.floor((s - truth.atlas_info["s_start_m"]) * px_per_m).astype(int) - row0
+    cols = np.floor(truth.fraction_of(points) * width).astype(int) % width
+    return visibility.block_fraction(rows, cols, seen, shape, block)
+
+
 def panorama_metrics(
     truth: Truth, pano: Panorama, s_range, scale: float = 1.0
 ) -> tuple[list[Metric], Any]:
@@ -319,6 +343,12 @@ def panorama_metrics(
         "bottom_half": float(traversed[:, ~top].mean()),
     }
     metrics.append(Metric("surface.panorama_coverage", float(traversed.mean()), params))
+    seen = seen_wall_fraction(truth, s_range, px, width, max(t0, 0), traversed.shape)
+    if seen is not None:
+        checked = len(visibility.frames_to_check(len(truth.poses)))
+        params = {"seen_share": float(seen.mean()), "frames_checked": checked}
+        share = visibility.covered_share_of_seen(traversed, seen)
+        metrics.append(Metric("surface.panorama_coverage_seen", share, params))
     aligned = pano_metrics.aligned_atlas(a_norm, (row, col), p_norm.shape)
     polarity = 1.0 if peak >= 0 else -1.0
     params = {

@@ -20,6 +20,7 @@ from formats.names import frame_name
 from formats.observed import camera_from_json
 from formats.threads import held_to
 from formats.tum import read_tum
+from sim.atlas import fraction_of_theta
 
 
 class ScoreError(BoreBenchError):
@@ -39,6 +40,7 @@ class Truth:
     ovality: float = 0.0  # the scene's (Dmax - Dmin) / D of round sections
     camera: dict | None = None  # the camera the frames were rendered with (COLMAP dict)
     nominal_camera: dict | None = None  # observed/camera.json, to show what calibrating did
+    max_theta: float = math.pi  # the true fisheye's image circle (half its field of view)
     _tree: object = field(default=None, repr=False, compare=False)
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
@@ -94,6 +96,15 @@ class Truth:
         d = np.atleast_2d(points) - c
         right = np.cross(t, up)
         return np.mod(np.arctan2((d * right).sum(1), (d * up).sum(1)), 2 * math.pi)
+
+    def fraction_of(self, points: np.ndarray) -> np.ndarray:
+        """Atlas column (perimeter fraction from the top) of wall points."""
+        theta = self.theta_of(points)
+        if self.section == "round":
+            return fraction_of_theta("round", theta, 0.0, 0.0)
+        i = self._nearest_sample(points)
+        c = self.centreline
+        return fraction_of_theta("box", theta, np.array(c["widths"])[i], np.array(c["heights"])[i])
 
     def tangent_at(self, s: np.ndarray) -> np.ndarray:
         tan = np.asarray(self.centreline["tangents"])
@@ -152,7 +163,8 @@ def load_truth(dataset: Path) -> Truth:
         times, poses, _ = read_tum(root / DATASET.trajectory)
         defects = read_json_object(root / DATASET.defects, "the dataset's defects")
         meta = Path(dataset) / DATASET.metadata
-        spec = read_json_object(meta, "metadata.json").get("spec") or {} if meta.is_file() else {}
+        metadata = read_json_object(meta, "metadata.json") if meta.is_file() else {}
+        spec = metadata.get("spec") or {}
         centreline = read_centreline(root / DATASET.centreline)
         atlas = read_grid(root / DATASET.atlas_grid, "the atlas pixel mapping")[1]
         laser = read_laser(root / DATASET.laser) if (root / DATASET.laser).is_file() else None
@@ -173,7 +185,23 @@ def load_truth(dataset: Path) -> Truth:
         float((spec.get("pipe") or {}).get("ovality", 0.0)),
         camera,
         nominal_camera,
+        _image_circle(metadata.get("resolved"), meta),
     )
+
+
+def _image_circle(resolved: Any, source: Path) -> float:
+    """Half the field of view of a fisheye given by `fov` (its image circle); π otherwise
+    (params given: the lens's own limit)."""
+    camera = ((resolved or {}).get("probe") or {}).get("camera") or {}
+    fov = camera.get("fov")
+    if camera.get("model") != "OPENCV_FISHEYE" or camera.get("params") is not None or fov is None:
+        return math.pi
+    try:
+        return float(fov) / 2
+    except (TypeError, ValueError):
+        raise ScoreError(
+            f"{source}: resolved.probe.camera.fov: expected an angle in radians, got {fov!r}"
+        ) from None
 
 
 def camera_dict(path: Path) -> dict:

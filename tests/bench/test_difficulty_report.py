@@ -69,7 +69,7 @@ def test_series_are_medians_over_seeds_and_a_failed_job_registered_nothing():
     assert BREAKING_REGISTERED == 0.9
 
 
-def test_the_section_says_where_each_method_breaks_and_draws_three_plots():
+def test_the_section_says_where_each_method_breaks_and_draws_four_plots():
     jobs, metrics = sweep()
     (factor,) = difficulties(MATRIX, jobs, metrics)
     assert factor.field == "wall.richness"
@@ -78,6 +78,7 @@ def test_the_section_says_where_each_method_breaks_and_draws_three_plots():
         "trajectory.registered_fraction",
         "trajectory.ate_rmse_sim3",
         "surface.panorama_coverage",
+        "surface.panorama_coverage_seen",
     ]
     svg = ET.fromstring(str(factor.plots[0].svg))
     titles = [t.text for t in svg.iter("{http://www.w3.org/2000/svg}title")]

@@ -23,6 +23,7 @@ REQUIRED = {
     "surface.truth_area",
     "surface.panorama_area",
     "surface.panorama_coverage",
+    "surface.panorama_coverage_seen",
     "surface.mesh_area",
     "surface.mesh_coverage",
     "panorama.displacement_median",
@@ -62,6 +63,9 @@ def test_run_renders_reconstructs_and_scores(tiny_run):
     assert metrics["trajectory.registered_fraction"]["value"] > 0.8
     assert metrics["trajectory.ate_rmse_sim3"]["value"] < 0.002  # 2 mm in a 20 mm pipe
     assert metrics["surface.panorama_coverage"]["value"] > 0.5
+    # The forward fisheye never images the wall beside its first position.
+    seen = metrics["surface.panorama_coverage_seen"]
+    assert 0.5 < seen["params"]["seen_share"] < 1 and 0.5 < seen["value"] <= 1
     assert metrics["fit.diameter_error"]["value"] < 0.05
     # tiny has no clip, so the method ran with the nominal camera (calibrate.source=auto):
     # its camera is observed/camera.json, scored against truth/camera.json.
