@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from bench.metrics import visibility
+from bench.truth import ScoreError, _image_circle, load_truth
 from sim.camera_models import CameraModel
 
 R = 0.01  # tube radius (m)
@@ -105,3 +107,15 @@ def test_covered_share_of_seen_weights_cells_by_how_much_was_seen():
     assert visibility.covered_share_of_seen(covered, seen) == pytest.approx(1.0)
     assert visibility.covered_share_of_seen(~covered, seen) == pytest.approx(0.0)
     assert math.isnan(visibility.covered_share_of_seen(covered, np.zeros((2, 2))))
+
+
+def test_the_truth_knows_the_fisheyes_image_circle(tiny_dataset):
+    assert load_truth(tiny_dataset).max_theta == pytest.approx(math.radians(75))  # 150° lens
+    camera = {"model": "OPENCV_FISHEYE", "fov": 2.0, "params": None}
+    assert _image_circle({"probe": {"camera": camera}}, Path("m.json")) == pytest.approx(1.0)
+    given = {**camera, "params": [100.0] * 8}  # a lens given by its params: its own limit
+    assert _image_circle({"probe": {"camera": given}}, Path("m.json")) == math.pi
+    assert _image_circle(None, Path("m.json")) == math.pi  # datasets made before
+    bad = {"probe": {"camera": {**camera, "fov": "wide"}}}
+    with pytest.raises(ScoreError, match=r"m.json: resolved.probe.camera.fov: expected"):
+        _image_circle(bad, Path("m.json"))
