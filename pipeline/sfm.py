@@ -10,6 +10,7 @@ added from the video) stay in `sfm/images/`, which later stages read with the mo
 from __future__ import annotations
 
 import logging
+import math
 import shutil
 from pathlib import Path
 from typing import Literal
@@ -103,6 +104,18 @@ class Conf(StageConf):
     five frames or more must keep its shape in the joined model, its camera centres
     within this share of their spread of where the best similarity puts them
     (`piece_bends`); a join that bends a piece more is not kept.
+    pose_check: in video (sequential pairing) a frame whose pose disagrees with both its
+    registered neighbours in the video is taken out of the model and, with the
+    incremental mapper, registered again from the rest of it (`pose_outliers`: its centre
+    more than pose_check_factor steps from the midpoint of theirs, or its orientation
+    turned from both by more than that many times their own turn and at least
+    pose_check_min_turn_deg). On stress-duct-bend the mapper's initial pair held a frame
+    posed 64 mm and 70° wrong that bundle adjustment never moved (ATE 7.1-8.4 mm, scale
+    1.5-21 % off over three runs); registered again alone it fell in line but the model
+    stayed bent (ATE 3.2 mm), so where a frame is out of line the mapping is first done
+    again beginning from another frame (`check_poses`). Frames still out of line after
+    that are left out. The first and last frame are not judged, nor two neighbours
+    wrong alike.
     ba_global_ratio: the incremental mapper adjusts the whole model again each time it
     has grown by this factor in frames or points (COLMAP: 1.1).
     threads: threads of extraction, matching and mapping (-1: every core). With 1 and
@@ -135,6 +148,9 @@ class Conf(StageConf):
     guided_max_share: float = Field(0.5, ge=0, le=1)
     threads: int = Field(-1, ge=-1)
     ba_global_ratio: float = Field(1.1, gt=1)
+    pose_check: bool = True
+    pose_check_factor: float = Field(5.0, gt=1)
+    pose_check_min_turn_deg: float = Field(10.0, gt=0)
     join_window: int = Field(0, ge=0)
     join_max_ratio: float = Field(0.9, gt=0, le=1)
     join_min_inliers: int = Field(10, ge=3)
@@ -246,9 +262,12 @@ def _match(conf: Conf, db: Path, guided: bool = False) -> None:
     pycolmap.match_sequential(db, matching_options=matching, pairing_options=pairing)
 
 
-def _map(conf: Conf, db: Path, images: Path, models: Path, start: Path | None = None) -> dict:
+def _map(
+    conf: Conf, db: Path, images: Path, models: Path, start: Path | None = None, first: int = -1
+) -> dict:
     """The models mapped from the database; the incremental mapper goes on from the model
-    in `start` where one is given."""
+    in `start` where one is given, or begins from the image id `first` (and a partner it
+    chooses) where that is given."""
     if conf.mapper == "global":
         options = pycolmap.GlobalPipelineOptions()
         options.num_threads = held_to(conf.threads)
@@ -270,6 +289,8 @@ def _map(conf: Conf, db: Path, images: Path, models: Path, start: Path | None = 
     options.mapper.max_reg_trials = conf.max_reg_trials
     options.ba_global_frames_ratio = options.ba_global_points_ratio = conf.ba_global_ratio
     options.random_seed = 0  # reproducible runs
+    if first >= 0:
+        options.init_image_id1 = first
     options.num_threads = held_to(conf.threads)
     return pycolmap.incremental_mapping(
         db, images, models, options=options, input_path="" if start is None else start
@@ -408,6 +429,112 @@ def join_pieces(conf: Conf, db: Path, images: Path, models: dict, work: Path):
 def centres_by_name(rec: pycolmap.Reconstruction) -> dict[str, np.ndarray]:
     """Camera centres of a model's registered frames, by frame name."""
     return {rec.images[i].name: rec.images[i].projection_center() for i in rec.reg_image_ids()}
+
+
+def rotation_angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angles (rad) between rotation matrices a[i] and b[i] ((N, 3, 3) each)."""
+    trace = np.einsum("nij,nij->n", a, b)  # trace(a bᵀ)
+    return np.arccos(np.clip((trace - 1) / 2, -1.0, 1.0))
+
+
+def pose_outliers(
+    centres: np.ndarray, rotations: np.ndarray, factor: float, min_turn_deg: float
+) -> np.ndarray:
+    """Indices of the poses (in video order: (N, 3) centres, (N, 3, 3) rotations) that
+    disagree with both neighbours: a centre farther from the midpoint of theirs than
+    `factor` times the larger of the neighbours' distance and its median over the
+    video (so a neighbour of a wrong pose, whose own neighbours lie far apart, is not
+    judged by it), or an orientation turned from each neighbour by more than `factor`
+    times their turn from each other and at least `min_turn_deg`. The ends are not
+    judged."""
+    if len(centres) < 3:
+        return np.zeros(0, int)
+    before, here, after = centres[:-2], centres[1:-1], centres[2:]
+    spread = np.linalg.norm(after - before, axis=1)
+    off = np.linalg.norm(here - (before + after) / 2, axis=1)
+    far = off > factor * np.maximum(spread, np.median(spread))
+    r_before, r_here, r_after = rotations[:-2], rotations[1:-1], rotations[2:]
+    limit = np.maximum(math.radians(min_turn_deg), factor * rotation_angles(r_before, r_after))
+    turned = (rotation_angles(r_here, r_before) > limit) & (
+        rotation_angles(r_here, r_after) > limit
+    )
+    return np.flatnonzero(far | turned) + 1
+
+
+def out_of_line(conf: Conf, model: pycolmap.Reconstruction) -> list[str]:
+    """The names of `model`'s frames whose poses `pose_outliers` finds."""
+    ids = sorted(model.reg_image_ids(), key=lambda i: model.images[i].name)  # video order
+    poses = [model.images[i].cam_from_world() for i in ids]
+    rotations = np.array([p.rotation.matrix() for p in poses])
+    centres = np.array([model.images[i].projection_center() for i in ids])
+    found = pose_outliers(centres, rotations, conf.pose_check_factor, conf.pose_check_min_turn_deg)
+    return [model.images[ids[k]].name for k in found]
+
+
+def take_out(model: pycolmap.Reconstruction, names: list[str]) -> None:
+    """Deregister the frames `names` from `model` (their observations go with them)."""
+    for i in list(model.reg_image_ids()):
+        if model.images[i].name in names:
+            model.deregister_frame(model.images[i].frame_id)
+
+
+def _new_dir(path: Path) -> Path:
+    path.mkdir()
+    return path
+
+
+def far_and_connected(model: pycolmap.Reconstruction, avoid: list[str]) -> int:
+    """Where mapping begins again: the image id of the frame with the most triangulated
+    points in `model` of those at least half as far (in video order) from every frame
+    named in `avoid` as the farthest is. (Near them the pairs that went wrong would be
+    chosen again: beginning from the best-connected frame next to the wrong one on
+    stress-duct-bend gave the same model.)"""
+    ids = sorted(model.reg_image_ids(), key=lambda i: model.images[i].name)  # video order
+    bad = [k for k, i in enumerate(ids) if model.images[i].name in avoid]
+    away = np.array([min(abs(k - b) for b in bad) for k in range(len(ids))])
+    keep = [i for k, i in enumerate(ids) if away[k] >= away.max() / 2]
+    return max(keep, key=lambda i: model.images[i].num_points3D)
+
+
+def check_poses(conf: Conf, db: Path, images: Path, work: Path, models: dict, best):
+    """`models` and the largest after the pose check, with what was done for sfm.json.
+    Where frames are out of line, the incremental mapper maps again from scratch,
+    beginning from the best-connected frame in line (a wrong initial pair bends the
+    whole model), kept where it registers as many frames with fewer out of line; the
+    frames still out of line are taken out and registered again from the rest, and
+    those out of line after that are left out."""
+    found = out_of_line(conf, best)
+    record = {"out_of_line": found, "mapped_again_from": None, "registered_again": []}
+    record["left_out"] = []
+    if not found:
+        return models, best, record
+    log.info("sfm: %d frame(s) out of line with their neighbours: %s", len(found), found)
+    if conf.mapper == "incremental":
+        first = far_and_connected(best, found)
+        again = distinct(_map(conf, db, images, _new_dir(work / "models-posecheck"), first=first))
+        best_again = max(again.values(), key=lambda r: r.num_reg_images())
+        found_again = out_of_line(conf, best_again)
+        if registered(best_again) >= registered(best) and len(found_again) < len(found):
+            record["mapped_again_from"] = best.images[first].name
+            models, best, found = again, best_again, found_again
+            log.info(
+                "sfm: mapped again from %s: %d out of line", record["mapped_again_from"], len(found)
+            )
+    if not found:
+        return models, best, record
+    take_out(best, found)
+    if conf.mapper == "incremental":
+        models_dir = _new_dir(work / "models-reregister")
+        models = distinct(_map(conf, db, images, models_dir, write_start(best, models_dir)))
+        best = max(models.values(), key=lambda r: r.num_reg_images())
+    still = out_of_line(conf, best)
+    take_out(best, still)
+    inside = {best.images[i].name for i in best.reg_image_ids()}
+    record["registered_again"] = [n for n in found if n in inside]
+    record["left_out"] = [n for n in found if n not in inside] + [
+        n for n in still if n not in found
+    ]
+    return models, best, record
 
 
 def piece_bends(
@@ -576,6 +703,10 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
             len(new_names),
             len(todo),
         )
+    pose_check = None
+    if best is not None and conf.pose_check and conf.pairing == "sequential":
+        with timed(timings, "pose_check"):
+            models, best, pose_check = check_poses(conf, db, images, work, models, best)
     join = None
     if len(models) > 1 and conf.join_window > 0:
         with timed(timings, "join"):
@@ -593,6 +724,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
         "fill_from": conf.fill_from if conf.mapper == "incremental" else "scratch",
         "guided_fallback": fallback,  # None where not tried
         "guided_pairs": guided_pairs,
+        "pose_check": pose_check,  # None where not made
         "timings_s": timings,
         "mapper": conf.mapper,
         "threads": held_to(conf.threads),  # -1: every core
