@@ -292,7 +292,12 @@ def _fit_one(pts, section, centre0, axis0, up_hint, radius, width, height, free_
         )
         return Section(c, a, perpendicular_basis(a, up_hint)[0], s0, s1, radius=r), res
     up0 = perpendicular_basis(axis0, up_hint)[0]
-    c, a, up, k, res = fit_box(pts, centre0, axis0, up0, width, height, free_scale=free_radius)
+    # An oblong box started a quarter turn off converges there, its sides swapped (on
+    # stress-duct-bend the first two free-size sections of a 30 × 20 mm duct came out
+    # 1.5 times too large and bent the local scale): try both, keep the closer fit.
+    tries = [up0] if width == height else [up0, np.cross(axis0 / np.linalg.norm(axis0), up0)]
+    fits = [fit_box(pts, centre0, axis0, up, width, height, free_scale=free_radius) for up in tries]
+    c, a, up, k, res = min(fits, key=lambda f: float(np.median(np.abs(f[4]))))
     return Section(c, a, up, s0, s1, width=k * width, height=k * height), res
 
 
