@@ -52,23 +52,31 @@ def test_cylinder_fit_recovers_radius_axis_and_position(arc):
     assert r2 == 0.0075 and abs(a2 @ axis) > math.cos(math.radians(0.1))
 
 
+def box_cloud(rng, centre, axis, up, w, h, length=0.05, n=4000):
+    """Points on the four walls of a w × h box section along `axis` (up: the h side's
+    direction), with noise and 10 % outliers; and which are the outliers."""
+    right = np.cross(axis, up)
+    side, u = rng.integers(0, 4, n), rng.uniform(-0.5, 0.5, n)
+    x = np.select([side == 0, side == 1, side == 2], [u * w, np.full(n, w / 2), u * w], -w / 2)
+    y = np.select(
+        [side == 0, side == 1, side == 2], [np.full(n, h / 2), u * h, np.full(n, -h / 2)], u * h
+    )
+    pts = centre + np.outer(rng.uniform(0, length, n), axis) + np.outer(x, right) + np.outer(y, up)
+    pts += rng.normal(0, 3e-5, pts.shape)
+    bad = rng.random(n) < 0.1
+    pts[bad] += rng.normal(0, 0.004, (bad.sum(), 3))
+    return pts, bad
+
+
 def test_box_fit_recovers_pose_with_known_size():
     rng = np.random.default_rng(1)
     axis, up = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.1, 1.0])
     up -= up.dot(axis) * axis
     up /= np.linalg.norm(up)
     right = np.cross(axis, up)
-    w, h, n = 0.02, 0.014, 4000
-    side, u = rng.integers(0, 4, n), rng.uniform(-0.5, 0.5, n)
-    x = np.select([side == 0, side == 1, side == 2], [u * w, np.full(n, w / 2), u * w], -w / 2)
-    y = np.select(
-        [side == 0, side == 1, side == 2], [np.full(n, h / 2), u * h, np.full(n, -h / 2)], u * h
-    )
+    w, h = 0.02, 0.014
     centre = np.array([0.1, 0.0, 0.2])
-    pts = centre + np.outer(rng.uniform(0, 0.05, n), axis) + np.outer(x, right) + np.outer(y, up)
-    pts += rng.normal(0, 3e-5, pts.shape)
-    bad = rng.random(n) < 0.1
-    pts[bad] += rng.normal(0, 0.004, (bad.sum(), 3))
+    pts, bad = box_cloud(rng, centre, axis, up, w, h)
     rot = math.radians(4)
     up0 = math.cos(rot) * up + math.sin(rot) * right
     c, a, u_fit, k, res = fit_box(pts, centre + [0.001, 0, -0.001], axis + [0.03, 0, 0], up0, w, h)
@@ -80,6 +88,27 @@ def test_box_fit_recovers_pose_with_known_size():
     # A free scale recovers the size from a guess 20 % off.
     *_, k, _ = fit_box(pts, c, a, u_fit, 1.2 * w, 1.2 * h, free_scale=True)
     assert k * 1.2 == pytest.approx(1.0, rel=2e-3)
+
+
+@pytest.mark.parametrize("turn_deg", [0, 60, 90])
+def test_free_size_box_sections_find_the_oblong_box_from_any_roll(turn_deg):
+    """A 30 × 20 mm duct whose sections start with their up a quarter turn off: each
+    keeps the known shape and still finds its size (a fit left at the swapped sides
+    comes out 1.5 times too large)."""
+    rng = np.random.default_rng(3)
+    axis, up = np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])
+    w, h = 0.03, 0.02
+    pts, _ = box_cloud(rng, np.zeros(3), axis, up, w, h, length=0.12, n=12000)
+    path = Path3.through(np.array([[0.0, 0.001, -0.001], [0.12, 0.001, -0.001]]))
+    turn = math.radians(turn_deg)
+    hint = math.cos(turn) * up + math.sin(turn) * np.cross(axis, up)
+    sections = fit_sections(
+        pts, path, "box", w, width=0.8 * w, height=0.8 * h, up_hint=hint, free_radius=True
+    )
+    assert len(sections) >= 3
+    for sec in sections:
+        assert sec.width == pytest.approx(w, rel=0.01) and sec.height == pytest.approx(h, rel=0.01)
+        assert abs(sec.up @ up) > math.cos(math.radians(1))
 
 
 def test_sections_follow_a_bend():

@@ -299,3 +299,36 @@ def test_distinct_drops_a_model_whose_frames_all_lie_in_a_larger_one():
     start, grown, other = Model(range(14)), Model(range(20)), Model(range(18, 30))
     assert list(distinct({0: start, 1: grown, 2: other})) == [1, 2]  # a shared frame stays
     assert list(distinct({0: grown, 1: Model(range(20))})) == [0]  # the same frames: one
+
+
+def turned_about_z(angles):
+    """Rotation matrices about z by `angles` (rad)."""
+    import numpy as np
+
+    c, s = np.cos(angles), np.sin(angles)
+    out = np.zeros((len(c), 3, 3))
+    out[:, 0, 0], out[:, 0, 1], out[:, 1, 0], out[:, 1, 1], out[:, 2, 2] = c, -s, s, c, 1
+    return out
+
+
+def test_pose_outliers_find_the_frame_out_of_line_and_spare_its_neighbours():
+    """A shaky walk down a pipe with slow turns of the view: a frame placed far off or
+    turned 70° is found; its neighbours, the clean walk and the ends are not."""
+    import numpy as np
+
+    from pipeline.sfm import pose_outliers
+
+    rng = np.random.default_rng(4)
+    n = 60
+    centres = np.c_[np.linspace(0, 0.1, n), 3e-4 * rng.standard_normal((n, 2))]
+    rotations = turned_about_z(np.linspace(0, 0.5, n) + 0.01 * rng.standard_normal(n))
+    check = {"factor": 5.0, "min_turn_deg": 10.0}
+    assert pose_outliers(centres, rotations, **check).tolist() == []
+    far, turned, first = centres.copy(), rotations.copy(), centres.copy()
+    far[30] += [0.0, 0.06, 0.0]
+    turned[40] = turned_about_z([1.2])[0]
+    first[0] += [0.0, 0.06, 0.0]
+    assert pose_outliers(far, rotations, **check).tolist() == [30]
+    assert pose_outliers(centres, turned, **check).tolist() == [40]
+    assert pose_outliers(first, rotations, **check).tolist() == []  # an end is not judged
+    assert pose_outliers(centres[:2], rotations[:2], **check).tolist() == []
