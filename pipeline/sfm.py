@@ -499,8 +499,8 @@ def far_and_connected(model: pycolmap.Reconstruction, avoid: list[str]) -> int:
 def check_poses(conf: Conf, db: Path, images: Path, work: Path, models: dict, best):
     """`models` and the largest after the pose check, with what was done for sfm.json.
     Where frames are out of line, the incremental mapper maps again from scratch,
-    beginning from the best-connected frame in line (a wrong initial pair bends the
-    whole model), kept where it registers as many frames with fewer out of line; the
+    beginning far from them (`far_and_connected`: a wrong initial pair bends the whole
+    model), kept where it registers as many frames with fewer out of line; the
     frames still out of line are taken out and registered again from the rest, and
     those out of line after that are left out."""
     found = out_of_line(conf, best)
@@ -512,8 +512,8 @@ def check_poses(conf: Conf, db: Path, images: Path, work: Path, models: dict, be
     if conf.mapper == "incremental":
         first = far_and_connected(best, found)
         again = distinct(_map(conf, db, images, _new_dir(work / "models-posecheck"), first=first))
-        best_again = max(again.values(), key=lambda r: r.num_reg_images())
-        found_again = out_of_line(conf, best_again)
+        best_again = max(again.values(), key=lambda r: r.num_reg_images(), default=None)
+        found_again = out_of_line(conf, best_again) if best_again else found
         if registered(best_again) >= registered(best) and len(found_again) < len(found):
             record["mapped_again_from"] = best.images[first].name
             models, best, found = again, best_again, found_again
@@ -525,8 +525,10 @@ def check_poses(conf: Conf, db: Path, images: Path, work: Path, models: dict, be
     take_out(best, found)
     if conf.mapper == "incremental":
         models_dir = _new_dir(work / "models-reregister")
-        models = distinct(_map(conf, db, images, models_dir, write_start(best, models_dir)))
-        best = max(models.values(), key=lambda r: r.num_reg_images())
+        grown = distinct(_map(conf, db, images, models_dir, write_start(best, models_dir)))
+        if grown:
+            models = grown
+            best = max(models.values(), key=lambda r: r.num_reg_images())
     still = out_of_line(conf, best)
     take_out(best, still)
     inside = {best.images[i].name for i in best.reg_image_ids()}

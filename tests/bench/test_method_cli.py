@@ -386,3 +386,63 @@ def test_frames_left_out_with_no_video_frame_to_add_are_matched_again_guided(
     record = json.loads((tmp_path / "off" / "sfm.json").read_text())
     assert calls == [False] and record["guided_fallback"] is None
     assert record["registered_fraction"] == 15 / 20
+
+
+def test_a_frame_out_of_line_makes_mapping_begin_again_far_from_it(tiny_run, tmp_path, monkeypatch):
+    """Plumbing of sfm.pose_check: the first mapping is made to pose a middle frame far
+    off and turned (as a wrong initial pair left a frame of stress-duct-bend); the check
+    finds it, the mapper begins again from a frame far from it, and the model it keeps
+    has every frame in line."""
+    import numpy as np
+    import pycolmap
+
+    from pipeline import sfm
+
+    out, _ = tiny_run
+    run = out / "run"
+    real_map = sfm._map
+    firsts: list[int] = []
+
+    def first_map_misplaces_a_frame(conf, db, images, models, start=None, first=-1):
+        result = real_map(conf, db, images, models, start, first)
+        firsts.append(first)
+        if len(firsts) == 1:
+            best = max(result.values(), key=lambda r: r.num_reg_frames())
+            ids = sorted(best.reg_image_ids(), key=lambda i: best.images[i].name)
+            step = np.linalg.norm(
+                best.images[ids[11]].projection_center() - best.images[ids[9]].projection_center()
+            )
+            frame = best.frames[best.images[ids[10]].frame_id]
+            c, s = np.cos(1.2), np.sin(1.2)
+            turn = pycolmap.Rotation3d(np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]))
+            pose = frame.rig_from_world
+            frame.rig_from_world = pycolmap.Rigid3d(
+                turn * pose.rotation, pose.translation + [0.0, 50 * step, 0.0]
+            )
+        return result
+
+    monkeypatch.setattr(sfm, "_map", first_map_misplaces_a_frame)
+    inputs = {
+        "frames": run / "frames",
+        "camera": run / "camera.json",
+        "video": out / "dataset" / "observed" / "video.mp4",
+    }
+    conf = sfm.confs["sequential-incremental"].model_copy(update={"threads": 1})
+    sfm.main(conf, inputs, tmp_path)
+    record = json.loads((tmp_path / "sfm.json").read_text())
+    check = record["pose_check"]
+    misplaced = sorted(record["registered"])[10]
+    assert check["out_of_line"] == [misplaced] and check["left_out"] == []
+    assert check["mapped_again_from"] is not None and firsts[1] >= 0
+    far = abs(int(check["mapped_again_from"][:6]) - int(misplaced[:6]))
+    assert far >= 5  # the 11th of 20 frames: the farthest is 10 away, half as far at least
+    assert record["registered_fraction"] == 1.0
+    model = pycolmap.Reconstruction(tmp_path / "sfm" / "model")
+    assert sfm.out_of_line(conf, model) == []
+    # Without the check the misplaced frame stays.
+    firsts.clear()
+    sfm.main(conf.model_copy(update={"pose_check": False}), inputs, tmp_path / "off")
+    record = json.loads((tmp_path / "off" / "sfm.json").read_text())
+    assert record["pose_check"] is None and len(firsts) == 1
+    model = pycolmap.Reconstruction(tmp_path / "off" / "sfm" / "model")
+    assert sfm.out_of_line(conf, model) == [misplaced]
