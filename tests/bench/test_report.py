@@ -204,7 +204,8 @@ def test_tables_have_one_row_per_job(built: Built) -> None:
         ["steel", "colmap", "1", "failed"],
     ]
     # The catalogue's columns, in its order: registered, ATE (mm), diameter error, mesh
-    # coverage, panorama area (mm²), panorama coverage, displacement median and p95 (mm),
+    # coverage, panorama area (mm²), panorama coverage, of the wall seen, displacement
+    # median and p95 (mm),
     # a profiler's usable rings, profile error (mm) and ring diameter error, total time
     # (s): the "new" sweep's values, converted ("—" where a job has none).
     assert [c.name for c in catalogue.columns()] == [
@@ -214,6 +215,7 @@ def test_tables_have_one_row_per_job(built: Built) -> None:
         "surface.mesh_coverage",
         "surface.panorama_area",
         "surface.panorama_coverage",
+        "surface.panorama_coverage_seen",
         "panorama.displacement_median",
         "panorama.displacement_p95",
         "profile.usable_fraction",
@@ -222,10 +224,10 @@ def test_tables_have_one_row_per_job(built: Built) -> None:
         "cost.total_s",
     ]
     assert rows[0][4:] == [
-        *["0.95", "1.2", "0.01", "0.8", "2.5e+05", "0.9", "0.4", "1.2"],
+        *["0.95", "1.2", "0.01", "0.8", "2.5e+05", "0.9", "—", "0.4", "1.2"],
         *["—", "0.1", "—", "60"],
     ]
-    assert rows[2][4:] == ["—"] * 12
+    assert rows[2][4:] == ["—"] * 13
     [failed] = page.rows["failed"]
     assert failed[:4] == ["steel", "colmap", "1", "steel-colmap-1"]
     assert failed[4] == EVIL  # the escaped reason reads back as the original text
