@@ -39,6 +39,12 @@ def world_from_cam(image: pycolmap.Image) -> np.ndarray:
     return np.vstack([image.cam_from_world().inverse().matrix(), [0, 0, 0, 1]])
 
 
+def rotation_angles(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
+    """Angle (rad) of Raᵀ Rb for each pair of rotations (N, 3, 3)."""
+    trace = np.einsum("nij,nij->n", np.asarray(Ra, float), np.asarray(Rb, float))
+    return np.arccos(np.clip((trace - 1) / 2, -1.0, 1.0))
+
+
 def poses_by_name(rec: pycolmap.Reconstruction) -> dict[str, np.ndarray]:
     """Image name → 4 × 4 world_from_cam, in name order."""
     return {im.name: world_from_cam(im) for im in registered_images(rec)}

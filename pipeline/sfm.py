@@ -28,7 +28,7 @@ from formats.observed import read_camera
 from formats.threads import held_to, ordered_map
 from formats.video import read_frames
 
-from .colmap_model import link_frames
+from .colmap_model import camera_centres, link_frames, registered_images, rotation_angles
 from .stage import Observed, Produced, StageConf, timed
 
 log = logging.getLogger(__name__)
@@ -431,12 +431,6 @@ def centres_by_name(rec: pycolmap.Reconstruction) -> dict[str, np.ndarray]:
     return {rec.images[i].name: rec.images[i].projection_center() for i in rec.reg_image_ids()}
 
 
-def rotation_angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Angles (rad) between rotation matrices a[i] and b[i] ((N, 3, 3) each)."""
-    trace = np.einsum("nij,nij->n", a, b)  # trace(a bᵀ)
-    return np.arccos(np.clip((trace - 1) / 2, -1.0, 1.0))
-
-
 def pose_outliers(
     centres: np.ndarray, rotations: np.ndarray, factor: float, min_turn_deg: float
 ) -> np.ndarray:
@@ -463,12 +457,12 @@ def pose_outliers(
 
 def out_of_line(conf: Conf, model: pycolmap.Reconstruction) -> list[str]:
     """The names of `model`'s frames whose poses `pose_outliers` finds."""
-    ids = sorted(model.reg_image_ids(), key=lambda i: model.images[i].name)  # video order
-    poses = [model.images[i].cam_from_world() for i in ids]
-    rotations = np.array([p.rotation.matrix() for p in poses])
-    centres = np.array([model.images[i].projection_center() for i in ids])
-    found = pose_outliers(centres, rotations, conf.pose_check_factor, conf.pose_check_min_turn_deg)
-    return [model.images[ids[k]].name for k in found]
+    images = registered_images(model)  # video order
+    rotations = np.array([im.cam_from_world().rotation.matrix() for im in images])
+    found = pose_outliers(
+        camera_centres(model), rotations, conf.pose_check_factor, conf.pose_check_min_turn_deg
+    )
+    return [images[k].name for k in found]
 
 
 def take_out(model: pycolmap.Reconstruction, names: list[str]) -> None:
@@ -489,11 +483,11 @@ def far_and_connected(model: pycolmap.Reconstruction, avoid: list[str]) -> int:
     named in `avoid` as the farthest is. (Near them the pairs that went wrong would be
     chosen again: beginning from the best-connected frame next to the wrong one on
     stress-duct-bend gave the same model.)"""
-    ids = sorted(model.reg_image_ids(), key=lambda i: model.images[i].name)  # video order
-    bad = [k for k, i in enumerate(ids) if model.images[i].name in avoid]
-    away = np.array([min(abs(k - b) for b in bad) for k in range(len(ids))])
-    keep = [i for k, i in enumerate(ids) if away[k] >= away.max() / 2]
-    return max(keep, key=lambda i: model.images[i].num_points3D)
+    images = registered_images(model)  # video order
+    bad = np.array([k for k, im in enumerate(images) if im.name in avoid])
+    away = np.abs(np.arange(len(images))[:, None] - bad[None]).min(1)
+    keep = [im for k, im in enumerate(images) if away[k] >= away.max() / 2]
+    return max(keep, key=lambda im: im.num_points3D).image_id
 
 
 def check_poses(conf: Conf, db: Path, images: Path, work: Path, models: dict, best):
@@ -504,8 +498,12 @@ def check_poses(conf: Conf, db: Path, images: Path, work: Path, models: dict, be
     frames still out of line are taken out and registered again from the rest, and
     those out of line after that are left out."""
     found = out_of_line(conf, best)
-    record = {"out_of_line": found, "mapped_again_from": None, "registered_again": []}
-    record["left_out"] = []
+    record = {
+        "out_of_line": found,
+        "mapped_again_from": None,
+        "registered_again": [],
+        "left_out": [],
+    }
     if not found:
         return models, best, record
     log.info("sfm: %d frame(s) out of line with their neighbours: %s", len(found), found)

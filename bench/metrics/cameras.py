@@ -7,6 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.colmap_model import rotation_angles
+
 from .trajectory import Similarity, umeyama
 
 # Centres this close to a line (second singular value of their spread over the first)
@@ -33,12 +35,6 @@ class CameraErrors:
 def centres(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Camera centres (N, 3) of cam_from_world rotations (N, 3, 3) and translations (N, 3)."""
     return -np.einsum("nji,nj->ni", np.asarray(R, float), np.asarray(t, float))
-
-
-def rotation_angles(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
-    """Angle (rad) of Raᵀ Rb for each pair of rotations (N, 3, 3)."""
-    trace = np.einsum("nij,nij->n", np.asarray(Ra, float), np.asarray(Rb, float))
-    return np.arccos(np.clip((trace - 1) / 2, -1.0, 1.0))
 
 
 def nearest_rotation(M: np.ndarray) -> np.ndarray:
