@@ -118,6 +118,11 @@ class Conf(StageConf):
     wrong alike.
     ba_global_ratio: the incremental mapper adjusts the whole model again each time it
     has grown by this factor in frames or points (COLMAP: 1.1).
+    ba_global_refinements / ba_local_refinements: how many times a global / local bundle
+    adjustment is run again after filtering its outliers (COLMAP: 5 / 2). On
+    copper-15mm, mapping alone took 24 s instead of 42 s with 2 / 1 and a ratio of 1.3,
+    but the whole method's panorama lost at its tail (docs/videoscope-unwrap.md, Cost),
+    so COLMAP's stay.
     threads: threads of extraction, matching and mapping (-1: every core). With 1 and
     the fixed random seed a run repeats exactly (docs/scoring.md, run-to-run spread);
     with several, the order in which threads finish changes the result a little.
@@ -148,6 +153,8 @@ class Conf(StageConf):
     guided_max_share: float = Field(0.5, ge=0, le=1)
     threads: int = Field(-1, ge=-1)
     ba_global_ratio: float = Field(1.1, gt=1)
+    ba_global_refinements: int = Field(5, ge=1)
+    ba_local_refinements: int = Field(2, ge=1)
     pose_check: bool = True
     pose_check_factor: float = Field(5.0, gt=1)
     pose_check_min_turn_deg: float = Field(10.0, gt=0)
@@ -288,6 +295,8 @@ def _map(
     options.mapper.filter_min_tri_angle = conf.tri_min_angle_deg
     options.mapper.max_reg_trials = conf.max_reg_trials
     options.ba_global_frames_ratio = options.ba_global_points_ratio = conf.ba_global_ratio
+    options.ba_global_max_refinements = conf.ba_global_refinements
+    options.ba_local_max_refinements = conf.ba_local_refinements
     options.random_seed = 0  # reproducible runs
     if first >= 0:
         options.init_image_id1 = first

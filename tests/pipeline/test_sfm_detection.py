@@ -65,3 +65,28 @@ def test_opencv_sift_is_stored_as_colmap_stores_sift():
     ref = cv2.SIFT_create(nfeatures=500, contrastThreshold=0.03).detect(grey, None)
     assert np.allclose(kp[:, :2], np.array([k.pt for k in ref]) + 0.5)
     assert opencv_sift(np.zeros((64, 64), np.uint8), 100, 0.03)[0].shape == (0, 4)
+
+
+def test_the_bundle_adjustment_fields_reach_the_incremental_mapper(monkeypatch, tmp_path):
+    """Plumbing only: pycolmap's mapper is replaced by one that records its options."""
+    import pycolmap
+
+    from pipeline import sfm
+
+    seen = {}
+
+    def record(db, images, models, options, input_path):
+        seen["options"] = options
+        return {}
+
+    monkeypatch.setattr(sfm.pycolmap, "incremental_mapping", record)
+    conf = sfm.confs["sequential-incremental"].model_copy(
+        update={"ba_global_refinements": 2, "ba_local_refinements": 1, "ba_global_ratio": 1.3}
+    )
+    assert sfm._map(conf, tmp_path / "db", tmp_path, tmp_path) == {}
+    options = seen["options"]
+    assert isinstance(options, pycolmap.IncrementalPipelineOptions)
+    assert (options.ba_global_max_refinements, options.ba_local_max_refinements) == (2, 1)
+    assert options.ba_global_frames_ratio == options.ba_global_points_ratio == 1.3
+    default = sfm.confs["sequential-incremental"]
+    assert (default.ba_global_refinements, default.ba_local_refinements) == (5, 2)  # COLMAP's
