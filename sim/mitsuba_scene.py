@@ -325,7 +325,7 @@ class MitsubaScene:
         """Radiance image (H, W, 3), float32; the laser's pass (if any) uses `laser_seed`."""
         import mitsuba as mi
 
-        spp = self.model.spec.render.spp
+        spp = jittered_count(self.model.spec.render.spp)  # as the sensor's sampler has it
         cam = self.model.camera
         out = np.zeros((cam.height, cam.width, 3), np.float32)
         if self._lit:
@@ -421,7 +421,7 @@ class BoardScene:
                 "type": "constant",
                 "radiance": {"type": "rgb", "value": [clip.ambient] * 3},
             }
-        self.spp = clip.spp
+        self.spp = jittered_count(clip.spp)  # as the sensor's sampler has it
         self.shape = (camera.height, camera.width, 3)
         self.scene = mi.load_dict(d)
         self.params = mi.traverse(self.scene)

@@ -137,3 +137,33 @@ def test_a_360_camera_takes_no_clip():
     data["probe"]["camera"]["calibration_clip"] = {"square": "20 mm"}
     with pytest.raises(SpecError, match="calibration_clip"):
         parse_spec(data)
+
+
+def test_neither_the_frames_nor_the_clip_make_mitsuba_round_the_sample_count(tmp_path, variant):
+    """A count the multijitter grid does not hold (5 → 2 × 3) passed to each render made
+    Mitsuba round it up and warn once per frame (stress-stainless-shake's clip at 32)."""
+    import mitsuba as mi
+
+    class Caught(mi.Appender):
+        def __init__(self):
+            mi.Appender.__init__(self)
+            self.lines = []
+
+        def append(self, level, text):
+            self.lines.append(text)
+
+        def log_progress(self, *args):
+            pass
+
+    data = tiny_data()
+    data["render"].update(frames=2, spp=5)
+    data["probe"]["camera"]["calibration_clip"].update(frames=4, spp=5)
+    caught = Caught()
+    logger = mi.Thread.thread().logger()
+    logger.add_appender(caught)
+    try:
+        render_dataset(parse_spec(data), tmp_path / "tiny-5spp", source=data)
+    finally:
+        logger.remove_appender(caught)
+    assert (tmp_path / "tiny-5spp" / "observed" / "calibration" / "checkerboard").is_dir()
+    assert not [line for line in caught.lines if "rounded" in line.lower()]
