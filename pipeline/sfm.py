@@ -56,6 +56,9 @@ class Conf(StageConf):
     at 0.75° with more registration trials (max_reg_trials, COLMAP: 3) it holds in one.
     first_octave: -1 (COLMAP's default) doubles the image first: 3x slower than 0, but on
     the copper preset 0 lost the small features that hold the reconstruction together.
+    detect_scale: the detection copies are resized by this factor before SIFT (which then
+    doubles them at first_octave -1), and the keypoints are scaled back into the frame:
+    0.75 detects on 1.5 times the frame, between the two octaves' costs.
     extractor: "colmap" (pycolmap's SIFT) or "opencv": OpenCV's SIFT on the same
     detection copies (doubled first octave too), written into COLMAP's database as
     COLMAP writes its own (RootSIFT bytes; `opencv_sift`), matched and mapped alike;
@@ -141,6 +144,7 @@ class Conf(StageConf):
     tri_min_angle_deg: float = Field(0.75, gt=0)
     max_reg_trials: int = Field(6, ge=1)
     first_octave: int = Field(-1, ge=-1)
+    detect_scale: float = Field(1.0, gt=0.1, le=2.0)
     extractor: Literal["colmap", "opencv"] = "colmap"
     opencv_contrast: float = Field(0.03, gt=0)
     denoise_sigma_px: float = Field(1.0, ge=0)
@@ -253,6 +257,36 @@ def _extract_opencv(conf: Conf, db: Path, images: Path, reader, names: list[str]
             database.write_descriptors(
                 image_id, pycolmap.FeatureDescriptors(pycolmap.FeatureExtractorType.SIFT, desc)
             )
+    finally:
+        database.close()
+
+
+def detection_size(width: int, height: int, scale: float) -> tuple[int, int]:
+    """(width, height) of a frame's detection copy resized by `scale`."""
+    return max(1, round(width * scale)), max(1, round(height * scale))
+
+
+def unscale_features(db: Path, camera: pycolmap.Camera, scale: float) -> None:
+    """Features detected on copies resized by `scale` moved back into the frame: each
+    camera the extraction made at the copies' size gets the frame's, and the keypoints
+    of its images (place and shape; pixel centres at +0.5 as cv2.resize keeps them) are
+    divided by the copies' scale in each direction."""
+    w, h = detection_size(camera.width, camera.height, scale)
+    sx, sy = w / camera.width, h / camera.height
+    database = pycolmap.Database.open(db)
+    try:
+        resized = set()
+        for cam in database.read_all_cameras():
+            if (cam.width, cam.height) == (w, h):
+                cam.width, cam.height = camera.width, camera.height
+                database.update_camera(cam)
+                resized.add(cam.camera_id)
+        for im in database.read_all_images():
+            if im.camera_id in resized and database.exists_keypoints(im.image_id):
+                keypoints = np.array(database.read_keypoints(im.image_id), np.float32)
+                keypoints[:, [0, 2, 3]] /= sx  # x and the first row of the affine shape
+                keypoints[:, [1, 4, 5]] /= sy
+                database.update_keypoints(im.image_id, keypoints)
     finally:
         database.close()
 
@@ -603,14 +637,23 @@ def detection_image(image: np.ndarray, sigma_px: float, clip: float) -> np.ndarr
 
 def prepare_detection(conf: Conf, images: Path, detect: Path, names: list[str]) -> None:
     """detection_image of each named frame (every frame when none are named) in `detect`,
-    grey as SIFT sees it (a third of the PNG to write and for COLMAP to read)."""
+    grey as SIFT sees it (a third of the PNG to write and for COLMAP to read), resized
+    by `detect_scale`."""
     import cv2
 
     detect.mkdir(exist_ok=True)
 
     def prepare(name: str) -> None:
         image = detection_image(read_png(images / name), conf.denoise_sigma_px, conf.contrast_clip)
-        write_png(detect / name, cv2.cvtColor(image, cv2.COLOR_RGB2GRAY))
+        grey = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+        if conf.detect_scale != 1:
+            size = detection_size(grey.shape[1], grey.shape[0], conf.detect_scale)
+            grey = cv2.resize(
+                grey,
+                size,
+                interpolation=cv2.INTER_AREA if conf.detect_scale < 1 else cv2.INTER_CUBIC,
+            )
+        write_png(detect / name, grey)
 
     for _ in ordered_map(prepare, names or frame_names(images), conf.threads):
         pass
@@ -663,6 +706,8 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
             with timed(timings, "extract", add=True):
                 prepare_detection(conf, images, work / "detect", new_names)
                 _extract(conf, db, work / "detect", camera, new_names)
+                if conf.detect_scale != 1:
+                    unscale_features(db, camera, conf.detect_scale)
         with timed(timings, "match", add=True):
             _match(conf, db, guided=unguided is not None)
         models_dir = work / f"models-{round_}"

@@ -90,3 +90,61 @@ def test_the_bundle_adjustment_fields_reach_the_incremental_mapper(monkeypatch, 
     assert options.ba_global_frames_ratio == options.ba_global_points_ratio == 1.3
     default = sfm.confs["sequential-incremental"]
     assert (default.ba_global_refinements, default.ba_local_refinements) == (5, 2)  # COLMAP's
+
+
+def test_features_found_on_resized_copies_land_where_they_are_in_the_frame(tmp_path):
+    """Blobs at known places (pixel centres at +0.5, as COLMAP has them) found by COLMAP's
+    SIFT on detection copies at 0.75 and 1.5 of the frame, moved back by
+    unscale_features: at the blobs, with the blobs' size, and the database's camera is
+    the frame's."""
+    import pycolmap
+
+    from formats.images import write_png
+    from pipeline.sfm import _extract, confs, prepare_detection, unscale_features
+
+    rng = np.random.default_rng(4)
+    width, height = 320, 240
+    centres = np.stack([rng.uniform(30, width - 30, 40), rng.uniform(30, height - 30, 40)], 1)
+    centres = centres[
+        np.min(np.linalg.norm(centres[:, None] - centres[None], axis=2) + 1e3 * np.eye(40), 1) > 25
+    ]
+    y, x = np.mgrid[:height, :width] + 0.5
+    grey = np.zeros((height, width))
+    for cx, cy in centres:
+        grey += 200 * np.exp(-((x - cx) ** 2 + (y - cy) ** 2) / (2 * 4.0**2))
+    frame = np.repeat(np.clip(grey + 20, 0, 255).astype(np.uint8)[..., None], 3, axis=2)
+    images = tmp_path / "images"
+    images.mkdir()
+    write_png(images / "000000.png", frame)
+    camera = pycolmap.Camera(
+        model="SIMPLE_RADIAL", width=width, height=height, params=[200, 160, 120, 0]
+    )
+    sizes = {}
+    for scale in (0.75, 1.5):
+        conf = confs["sequential-incremental"].model_copy(
+            update={
+                "threads": 1,
+                "detect_scale": scale,
+                "denoise_sigma_px": 0.0,
+                "contrast_clip": 0.0,
+            }
+        )
+        db = tmp_path / f"{scale}.db"
+        prepare_detection(conf, images, tmp_path / f"detect-{scale}", [])
+        _extract(conf, db, tmp_path / f"detect-{scale}", camera, [])
+        unscale_features(db, camera, scale)
+        database = pycolmap.Database.open(db)
+        (cam,) = database.read_all_cameras()
+        assert (cam.width, cam.height) == (width, height)
+        (im,) = database.read_all_images()
+        keypoints = database.read_keypoints(im.image_id)
+        database.close()
+        # every blob found, at its centre; the keypoint's scale is the blob's (σ 4 px)
+        off = np.linalg.norm(keypoints[:, None, :2] - centres[None], axis=2)
+        nearest = off.min(0)
+        assert (nearest < 0.3).mean() > 0.9, (scale, np.round(nearest, 2))
+        at_blob = keypoints[off.argmin(0)[nearest < 0.3]]
+        shape = at_blob[:, 2] * at_blob[:, 5] - at_blob[:, 3] * at_blob[:, 4]
+        sizes[scale] = np.median(np.sqrt(np.abs(shape)))
+    # the same blobs are the same size in the frame whatever copy found them
+    assert abs(sizes[0.75] / sizes[1.5] - 1) < 0.25, sizes

@@ -159,7 +159,7 @@ def test_neither_the_frames_nor_the_clip_make_mitsuba_round_the_sample_count(tmp
     data["render"].update(frames=2, spp=5)
     data["probe"]["camera"]["calibration_clip"].update(frames=4, spp=5)
     caught = Caught()
-    logger = mi.Thread.thread().logger()
+    logger = mi.logger()
     logger.add_appender(caught)
     try:
         render_dataset(parse_spec(data), tmp_path / "tiny-5spp", source=data)
