@@ -124,8 +124,8 @@ class Conf(StageConf):
     ba_global_refinements / ba_local_refinements: how many times a global / local bundle
     adjustment is run again after filtering its outliers (COLMAP: 5 / 2). On
     copper-15mm, mapping alone took 24 s instead of 42 s with 2 / 1 and a ratio of 1.3,
-    but the whole method's panorama lost at its tail (docs/videoscope-unwrap.md, Cost),
-    so COLMAP's stay.
+    but the panorama's p95 displacement grew from 0.50 to 0.74 mm
+    (docs/videoscope-unwrap.md, Cost), so COLMAP's stay.
     threads: threads of extraction, matching and mapping (-1: every core). With 1 and
     the fixed random seed a run repeats exactly (docs/scoring.md, run-to-run spread);
     with several, the order in which threads finish changes the result a little.
