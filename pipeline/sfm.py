@@ -270,7 +270,9 @@ def unscale_features(db: Path, camera: pycolmap.Camera, scale: float) -> None:
     """Features detected on copies resized by `scale` moved back into the frame: each
     camera the extraction made at the copies' size gets the frame's, and the keypoints
     of its images (place and shape; pixel centres at +0.5 as cv2.resize keeps them) are
-    divided by the copies' scale in each direction."""
+    divided by the copies' scale in each direction. COLMAP's SIFT stores a keypoint's
+    shape as an affine matrix (x, y, a11, a12, a21, a22), `opencv_sift` as a scale and
+    an orientation (x, y, scale, angle)."""
     w, h = detection_size(camera.width, camera.height, scale)
     sx, sy = w / camera.width, h / camera.height
     database = pycolmap.Database.open(db)
@@ -284,8 +286,11 @@ def unscale_features(db: Path, camera: pycolmap.Camera, scale: float) -> None:
         for im in database.read_all_images():
             if im.camera_id in resized and database.exists_keypoints(im.image_id):
                 keypoints = np.array(database.read_keypoints(im.image_id), np.float32)
-                keypoints[:, [0, 2, 3]] /= sx  # x and the first row of the affine shape
-                keypoints[:, [1, 4, 5]] /= sy
+                if keypoints.shape[1] == 6:
+                    keypoints[:, [0, 2, 3]] /= sx  # x and the affine shape's first row
+                    keypoints[:, [1, 4, 5]] /= sy
+                else:
+                    keypoints[:, :3] /= (sx, sy, math.sqrt(sx * sy))
                 database.update_keypoints(im.image_id, keypoints)
     finally:
         database.close()

@@ -94,9 +94,9 @@ def test_the_bundle_adjustment_fields_reach_the_incremental_mapper(monkeypatch, 
 
 def test_features_found_on_resized_copies_land_where_they_are_in_the_frame(tmp_path):
     """Blobs at known places (pixel centres at +0.5, as COLMAP has them) found by COLMAP's
-    SIFT on detection copies at 0.75 and 1.5 of the frame, moved back by
-    unscale_features: at the blobs, with the blobs' size, and the database's camera is
-    the frame's."""
+    SIFT and by OpenCV's (`opencv_sift`, which stores a scale instead of an affine shape)
+    on detection copies at 0.75 and 1.5 of the frame, moved back by unscale_features: at
+    the blobs, with the blobs' size, and the database's camera is the frame's."""
     import pycolmap
 
     from formats.images import write_png
@@ -120,18 +120,19 @@ def test_features_found_on_resized_copies_land_where_they_are_in_the_frame(tmp_p
         model="SIMPLE_RADIAL", width=width, height=height, params=[200, 160, 120, 0]
     )
     sizes = {}
-    for scale in (0.75, 1.5):
+    for extractor, scale in [(e, s) for e in ("colmap", "opencv") for s in (0.75, 1.5)]:
         conf = confs["sequential-incremental"].model_copy(
             update={
+                "extractor": extractor,
                 "threads": 1,
                 "detect_scale": scale,
                 "denoise_sigma_px": 0.0,
                 "contrast_clip": 0.0,
             }
         )
-        db = tmp_path / f"{scale}.db"
-        prepare_detection(conf, images, tmp_path / f"detect-{scale}", [])
-        _extract(conf, db, tmp_path / f"detect-{scale}", camera, [])
+        db = tmp_path / f"{extractor}-{scale}.db"
+        prepare_detection(conf, images, tmp_path / f"detect-{extractor}-{scale}", [])
+        _extract(conf, db, tmp_path / f"detect-{extractor}-{scale}", camera, [])
         unscale_features(db, camera, scale)
         database = pycolmap.Database.open(db)
         (cam,) = database.read_all_cameras()
@@ -139,12 +140,19 @@ def test_features_found_on_resized_copies_land_where_they_are_in_the_frame(tmp_p
         (im,) = database.read_all_images()
         keypoints = database.read_keypoints(im.image_id)
         database.close()
-        # every blob found, at its centre; the keypoint's scale is the blob's (σ 4 px)
+        # every blob found, at its centre. OpenCV's doubled octave puts its keypoints a
+        # quarter of a copy's pixel down and right of COLMAP's (0.24 px on the frame
+        # itself), so its tolerance is wider.
+        near = 0.3 if extractor == "colmap" else 0.6
         off = np.linalg.norm(keypoints[:, None, :2] - centres[None], axis=2)
         nearest = off.min(0)
-        assert (nearest < 0.3).mean() > 0.9, (scale, np.round(nearest, 2))
-        at_blob = keypoints[off.argmin(0)[nearest < 0.3]]
-        shape = at_blob[:, 2] * at_blob[:, 5] - at_blob[:, 3] * at_blob[:, 4]
-        sizes[scale] = np.median(np.sqrt(np.abs(shape)))
+        assert (nearest < near).mean() > 0.9, (extractor, scale, np.round(nearest, 2))
+        at_blob = keypoints[off.argmin(0)[nearest < near]]
+        if keypoints.shape[1] == 6:
+            size = np.sqrt(np.abs(at_blob[:, 2] * at_blob[:, 5] - at_blob[:, 3] * at_blob[:, 4]))
+        else:
+            size = at_blob[:, 2]
+        sizes[extractor, scale] = np.median(size)
     # the same blobs are the same size in the frame whatever copy found them
-    assert abs(sizes[0.75] / sizes[1.5] - 1) < 0.25, sizes
+    for extractor in ("colmap", "opencv"):
+        assert abs(sizes[extractor, 0.75] / sizes[extractor, 1.5] - 1) < 0.25, sizes
