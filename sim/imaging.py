@@ -73,14 +73,32 @@ class AutoExposure:
         return self.factor
 
 
-def metered_factor(signal: np.ndarray, weights: np.ndarray, target: float) -> float:
+# A camera meters on a reduced statistics image, not on every photosite: frames larger
+# than this many pixels are metered on every s-th pixel of every s-th row. Sorting the
+# 7.4 million luminances of a 3840 × 1920 frame cost 0.8 s; on a brick-well frame the
+# factor of every 4th pixel (2nd at 1920 × 960) is 0.35 % (0.27 %) from all pixels', a
+# third of an 8-bit level, and the exposure loop smooths it over frames.
+METERING_PIXELS = 1 << 19
+
+
+def metering_stride(height: int, width: int) -> int:
+    """The step between metered pixels (both ways) of a height × width frame."""
+    return max(1, math.ceil(math.sqrt(height * width / METERING_PIXELS)))
+
+
+def metered_factor(
+    signal: np.ndarray, weights: np.ndarray, target: float, stride: int | None = None
+) -> float:
     """Factor A whose weighted mean of min(A · luminance, 1) is the target.
 
-    `weights` (H, W) is the metering pattern; zero outside the image. The clipped mean
-    is piecewise linear in A, with a knee where each pixel clips (A = 1 / luminance), so
-    it is solved exactly on the luminances sorted once: 60 bisection steps over every
-    pixel cost half a second a frame at 1920 × 960.
+    `weights` (H, W) is the metering pattern; zero outside the image. Large frames are
+    metered on a regular subset of pixels (`stride`, default `metering_stride`). The
+    clipped mean is piecewise linear in A, with a knee where each pixel clips (A =
+    1 / luminance), so it is solved exactly on the luminances sorted once: 60 bisection
+    steps over every pixel cost half a second a frame at 1920 × 960.
     """
+    stride = metering_stride(*weights.shape) if stride is None else stride
+    signal, weights = signal[::stride, ::stride], weights[::stride, ::stride]
     keep = weights > 0
     luma = (signal[keep] @ LUMA).astype(np.float64)
     w = weights[keep].astype(np.float64)
@@ -157,5 +175,24 @@ def srgb_decode(encoded: np.ndarray) -> np.ndarray:
     return np.where(x <= 0.04045, x / 12.92, np.power((x + 0.055) / 1.055, 2.4))
 
 
+# 8-bit coding by table: code c + 1 starts where the encoded value reaches c + 1/2, at the
+# linear value _CODE_STEPS[c]. The curve rises at most 3295 codes per unit (its linear
+# toe), so a bin of 1/4096 holds at most one step: the bin's first code, plus one past its
+# step. Four times as fast as the power law on a frame, and the same codes (a code
+# differs only where float32 rounding of the curve put a value on the other side).
+_CODE_BINS = 4096
+_CODE_STEPS = srgb_decode((np.arange(255) + 0.5) / 255)
+_BIN_CODE = np.searchsorted(_CODE_STEPS, np.arange(_CODE_BINS) / _CODE_BINS, "right").astype(
+    np.uint8
+)
+_CODE_STEPS = np.append(_CODE_STEPS, np.inf).astype(np.float32)
+
+
 def to_uint8(linear: np.ndarray) -> np.ndarray:
-    return np.round(srgb_encode(linear) * 255.0).astype(np.uint8)
+    """8-bit sRGB codes of linear values (clipped to [0, 1]), rounded to the nearest code."""
+    x = np.clip(np.asarray(linear, np.float32), 0.0, 1.0)
+    bins = (x * np.float32(_CODE_BINS)).astype(np.int32)
+    np.minimum(bins, _CODE_BINS - 1, out=bins)
+    code = _BIN_CODE[bins]
+    code += x >= _CODE_STEPS[code]
+    return code

@@ -29,7 +29,7 @@ from formats.images import read_png, write_png
 from formats.laser import write_stripe
 from formats.layout import DATASET
 from formats.names import frame_name
-from formats.threads import hold_libraries
+from formats.threads import hold_libraries, ordered_map
 from formats.versions import versions
 from formats.video import write_video
 
@@ -129,6 +129,9 @@ class FrameRenderer:
         self.mitsuba = MitsubaScene(model)
         _, self.valid = pixel_rays(model.camera)
         self.vignetting = vignetting_map(model.camera, self.cam.vignetting)
+        # The signal at exposure factor 1 per unit radiance, applied in place.
+        self.unit_gain = (self.vignetting * (self.cam.shutter * self.cam.gain))[..., None]
+        self.unit_gain = self.unit_gain.astype(np.float32)
         self.metering = metering_weights(model.camera) * self.valid
         self.ae = AutoExposure(self.cam.ae_target, self.cam.ae_time)
 
@@ -146,7 +149,7 @@ class FrameRenderer:
         radiance = self.mitsuba.render(
             stream_seed(spec.seed, "render", k), stream_seed(spec.seed, "laser", k)
         )
-        at_unit = radiance * (self.cam.shutter * self.cam.gain) * self.vignetting[..., None]
+        at_unit = np.multiply(radiance, self.unit_gain, out=radiance)
         factor = 1.0
         if self.cam.auto_exposure:
             factor = self.ae.update(at_unit, self.metering, 1.0 / self.cam.frame_rate)
@@ -154,18 +157,35 @@ class FrameRenderer:
         return sensor_image(at_unit, factor, self.cam, self.valid, rng), factor
 
 
+# The sensor's work is done on this many bands of rows, each with its own noise stream
+# spawned from the frame's: the bands run in parallel (NumPy lets go of the GIL) and the
+# image is the same at any thread count. On one thread a 3840 × 1920 frame's noise and
+# coding took 1.0-1.9 s; on two, with the coding table, 0.5-0.9 s.
+SENSOR_BANDS = 8
+
+
 def sensor_image(at_unit, factor: float, cam, valid: np.ndarray, rng) -> np.ndarray:
     """The 8-bit frame from the signal at exposure factor 1 (noise, sRGB, image circle)."""
-    linear = expose(
-        at_unit,
-        factor=factor,
-        noise=cam.noise,
-        full_well=cam.full_well,
-        read_noise=cam.read_noise,
-        rng=rng,
-    )
-    image = to_uint8(linear)
-    image[~valid] = 0
+    height = at_unit.shape[0]
+    edges = np.linspace(0, height, SENSOR_BANDS + 1).astype(int)
+    streams = rng.spawn(SENSOR_BANDS)
+    image = np.empty(at_unit.shape, np.uint8)
+
+    def band(i: int) -> None:
+        rows = slice(edges[i], edges[i + 1])
+        linear = expose(
+            at_unit[rows],
+            factor=factor,
+            noise=cam.noise,
+            full_well=cam.full_well,
+            read_noise=cam.read_noise,
+            rng=streams[i],
+        )
+        image[rows] = to_uint8(linear)
+        image[rows][~valid[rows]] = 0
+
+    for _ in ordered_map(band, range(SENSOR_BANDS)):
+        pass
     return image
 
 

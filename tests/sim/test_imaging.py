@@ -132,3 +132,53 @@ def test_shot_noise_repeats_itself_for_a_seed():
     a = shot_noise(lam, np.random.default_rng(9))
     assert np.array_equal(a, shot_noise(lam, np.random.default_rng(9)))
     assert not np.array_equal(a, shot_noise(lam, np.random.default_rng(10)))
+
+
+def test_the_coding_table_gives_the_nearest_srgb_code():
+    x = np.concatenate([np.linspace(0, 1, 200_001), [-0.5, 2.0]]).astype(np.float32)
+    exact = np.clip(srgb_encode(x.astype(np.float64)), 0, 1) * 255  # in double precision
+    code = to_uint8(x)
+    assert code.dtype == np.uint8
+    clear = np.abs(exact - np.floor(exact) - 0.5) > 1e-4  # not on a rounding tie
+    assert np.array_equal(code[clear], np.round(exact[clear]).astype(np.uint8))
+    assert code[-2:].tolist() == [0, 255]
+
+
+def test_large_frames_are_metered_on_a_regular_subset_within_a_fraction_of_all_pixels():
+    from sim.imaging import metering_stride
+
+    assert metering_stride(480, 640) == 1 and metering_stride(1920, 3840) == 4
+    rng = np.random.default_rng(5)
+    # A wall-like frame: smooth shading, fine texture, a clipped highlight.
+    y, x = np.mgrid[0:1920, 0:3840].astype(np.float32)
+    shade = 0.02 + 0.3 * np.exp(-(((x - 1900) / 900) ** 2) - ((y - 960) / 500) ** 2)
+    grain = rng.lognormal(0, 0.4, (1920, 3840)).astype(np.float32)
+    luma = shade * grain
+    luma[900:1000, 1800:2000] = 5.0
+    signal = np.repeat(luma[..., None], 3, axis=2)
+    weights = np.ones((1920, 3840), np.float32)
+    every = metered_factor(signal, weights, 0.18, stride=1)
+    assert metered_factor(signal, weights, 0.18) == pytest.approx(every, rel=2e-3)
+
+
+def test_the_sensor_image_is_the_same_at_any_thread_count(monkeypatch):
+    from types import SimpleNamespace
+
+    from sim.render import sensor_image
+    from sim.seeding import stream
+
+    cam = SimpleNamespace(noise=True, full_well=8000.0, read_noise=3.0)
+    signal = np.random.default_rng(1).random((61, 90, 3), np.float32) * 0.3
+    valid = np.ones((61, 90), bool)
+    valid[:, :5] = False
+    images = []
+    for threads in ("1", "2", "3"):
+        monkeypatch.setenv("BOREBENCH_THREADS", threads)
+        images.append(sensor_image(signal, 1.5, cam, valid, stream(7, "noise", 3)))
+    assert all(np.array_equal(images[0], im) for im in images[1:])
+    assert images[0][:, :5].max() == 0 and images[0][:, 5:].mean() > 10
+    other = sensor_image(signal, 1.5, cam, valid, stream(7, "noise", 4))
+    assert not np.array_equal(images[0], other)
+    # Every band is noisy: no band repeats another's draws or is left clean.
+    clean = to_uint8(np.clip(signal * 1.5, 0, 1))
+    assert all((images[0][r] != clean[r]).mean() > 0.3 for r in range(0, 61, 8))
