@@ -25,7 +25,7 @@ from .laser_emitter import emitter_dict, set_laser_pose
 from .lighting import led_poses
 from .scene import SceneModel, platform_mesh
 from .sensors import register, set_pose
-from .spec import Spec
+from .spec import NO_ROULETTE, Spec
 from .wall import WallMaps
 
 SAMPLER = "multijitter"  # at 4 spp about as clean as 16 spp of independent samples
@@ -232,9 +232,13 @@ def scene_dict(model: SceneModel, laser_pass: bool = False) -> dict:
     # part of what an extractor must reject, and a thin stripe seen in a mirror-like wall
     # is sampled well where the LEDs' broad glints would be fireflies.
     depth = max(spec.render.max_depth, LASER_MIN_DEPTH) if laser_pass else spec.render.max_depth
+    # Russian roulette from the first bounce halved brick-well's lit pass at its preset
+    # 1920 x 960 and 2 spp (2.7-3.3 s to 1.4-2.0 s) at the same error against 256 spp
+    # (docs/simulator.md); the stripe's ghost rings are all second-bounce light, kept whole.
+    rr_depth = NO_ROULETTE if laser_pass else spec.render.roulette_depth
     d: dict = {
         "type": "scene",
-        "integrator": {"type": "path", "max_depth": depth, "rr_depth": 64},
+        "integrator": {"type": "path", "max_depth": depth, "rr_depth": rr_depth},
         "sensor": _sensor(model),
     }
     for surf in model.surfaces:
@@ -328,18 +332,20 @@ class MitsubaScene:
         spp = jittered_count(self.model.spec.render.spp)  # as the sensor's sampler has it
         cam = self.model.camera
         out = np.zeros((cam.height, cam.width, 3), np.float32)
+        # The renders' tensors are read in place (np.asarray: no copy; np.array copied a
+        # 3840 x 1920 frame's radiance and guides in 0.5-1 s), each a new buffer per call.
         if self._lit:
-            out = np.array(mi.render(self.scene, self.params, seed=seed, spp=spp), np.float32)
+            out = np.asarray(mi.render(self.scene, self.params, seed=seed, spp=spp))
             if self._guides is not None:  # channels: albedo, normal (GUIDES)
                 guides = mi.render(
                     self.scene, self.params, integrator=self._guides, seed=seed, spp=spp
                 )
-                guides = np.array(guides, np.float32)
+                guides = np.asarray(guides)
                 out = denoise_radiance(out, guides[..., 0:3], guides[..., 3:6])
         if self.laser_scene is not None:
             seed2 = seed + 1 if laser_seed is None else laser_seed
             img = mi.render(self.laser_scene, self.laser_params, seed=seed2, spp=spp)
-            out = out + np.array(img, dtype=np.float32)
+            out = out + np.asarray(img)
         return out
 
     def depth(self, pose: np.ndarray) -> np.ndarray:

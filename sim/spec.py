@@ -693,11 +693,22 @@ class Environment(_Model):
     )
 
 
+NO_ROULETTE = 64  # an rr_depth beyond every max_depth
+
+
 class Render(_Model):
     """Rendering settings."""
 
     spp: int = Field(16, description="Samples per pixel.", ge=1, le=4096)
     max_depth: int = Field(3, description="Longest light path (3 = one interreflection).", ge=2)
+    rr_depth: int | None = Field(
+        None,
+        description="Path depth from which Russian roulette may end a path, weighting those "
+        "it keeps (Mitsuba's rr_depth; 1: from the first bounce, which only the "
+        "interreflected light pays for in noise; larger than max_depth: never). Default: "
+        "1 where a denoiser takes that noise out, else never. The laser's pass never uses it.",
+        ge=1,
+    )
     frames: int | None = Field(None, description="Render only the first N frames.", ge=1)
     depth: bool = Field(False, description="Write per-frame truth depth (distance along rays).")
     denoise: Literal["none", "oidn"] = Field(
@@ -706,6 +717,15 @@ class Render(_Model):
         "(Intel Open Image Denoise, guided by the first hit's albedo and normal; the "
         "laser's pass is left as rendered).",
     )
+
+    @property
+    def roulette_depth(self) -> int:
+        """rr_depth as the lit pass uses it (NO_ROULETTE: never)."""
+        if self.rr_depth is not None:
+            return self.rr_depth
+        # Without a denoiser the roulette's extra noise stays in the frame: on `tiny` at
+        # 4 spp the classic pipeline registered 7 of 20 frames with it, 20 without.
+        return 1 if self.denoise != "none" else NO_ROULETTE
 
 
 class Spec(_Model):

@@ -23,10 +23,18 @@ import pytest
 SIZE = (960, 480)
 REFERENCE_SPP = 256
 FRAME = 5
-SETTINGS = {"raw-4spp": ("none", 4), "oidn-1spp": ("oidn", 1), "oidn-2spp": ("oidn", 2)}
+# (denoise, spp, rr_depth): the presets' Russian roulette from the first bounce, and
+# without it (NO_ROULETTE) as the presets rendered before 2026-12-25; the reference
+# has none.
+SETTINGS = {
+    "raw-4spp": ("none", 4, 64),
+    "oidn-1spp": ("oidn", 1, 1),
+    "oidn-2spp-no-roulette": ("oidn", 2, 64),
+    "oidn-2spp": ("oidn", 2, 1),
+}
 
 
-def _scene(denoise: str, spp: int):
+def _scene(denoise: str, spp: int, rr_depth: int = 64):
     from sim.mitsuba_scene import MitsubaScene
     from sim.scene import build_scene_model
     from sim.spec import load_spec
@@ -35,7 +43,7 @@ def _scene(denoise: str, spp: int):
     select_variant()
     # Always named: the preset itself denoises, so leaving it out for "none" had made the
     # 256-spp reference and the raw setting denoised frames too.
-    changes = {"render.denoise": denoise}
+    changes = {"render.denoise": denoise, "render.rr_depth": rr_depth}
     spec = load_spec("brick-well", resolution=SIZE, spp=spp, frames=FRAME + 3, changes=changes)
     return MitsubaScene(build_scene_model(spec))
 
@@ -134,14 +142,14 @@ def sift_repeatability(scene, k: int, seed: int) -> tuple[float, int]:
 @pytest.mark.parametrize("setting", list(SETTINGS))
 def test_render_fidelity(benchmark, reference, setting):
     ref, factor, valid, today_rmse = reference
-    denoise, spp = SETTINGS[setting]
-    scene = _scene(denoise, spp)
+    denoise, spp, rr_depth = SETTINGS[setting]
+    scene = _scene(denoise, spp, rr_depth)
     _set(scene, FRAME)
     scene.render(0)  # compile once, outside the timing
     radiance = benchmark.pedantic(scene.render, args=(1,), rounds=3, iterations=1)
     rmse = _rmse(_display(scene, radiance, factor), ref, valid)
     repeatability, correct = sift_repeatability(scene, FRAME, seed=2)
-    benchmark.extra_info.update(spp=spp, denoise=denoise, rmse_8bit=rmse)
+    benchmark.extra_info.update(spp=spp, denoise=denoise, rr_depth=rr_depth, rmse_8bit=rmse)
     benchmark.extra_info.update(sift_repeatability=repeatability, sift_correct=correct)
     if benchmark.stats is not None:
         seconds = benchmark.stats.stats.mean
