@@ -233,8 +233,9 @@ def scene_dict(model: SceneModel, laser_pass: bool = False) -> dict:
     # is sampled well where the LEDs' broad glints would be fireflies.
     depth = max(spec.render.max_depth, LASER_MIN_DEPTH) if laser_pass else spec.render.max_depth
     # Russian roulette from the first bounce halved brick-well's lit pass at its preset
-    # 1920 x 960 and 2 spp (2.7-3.3 s to 1.4-2.0 s) at the same error against 256 spp
-    # (docs/simulator.md); the stripe's ghost rings are all second-bounce light, kept whole.
+    # 1920 x 960 and 2 spp (2.7-3.3 s to 1.4-2.0 s) for 5 % more error against 256 spp,
+    # 1.37x the throughput at equal error (docs/simulator.md); the stripe's ghost rings
+    # are all second-bounce light, kept whole.
     rr_depth = NO_ROULETTE if laser_pass else spec.render.roulette_depth
     d: dict = {
         "type": "scene",

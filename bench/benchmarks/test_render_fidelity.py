@@ -20,6 +20,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from sim.spec import NO_ROULETTE
+
 SIZE = (960, 480)
 REFERENCE_SPP = 256
 FRAME = 5
@@ -27,14 +29,14 @@ FRAME = 5
 # without it (NO_ROULETTE) as the presets rendered before 2026-12-25; the reference
 # has none.
 SETTINGS = {
-    "raw-4spp": ("none", 4, 64),
+    "raw-4spp": ("none", 4, NO_ROULETTE),
     "oidn-1spp": ("oidn", 1, 1),
-    "oidn-2spp-no-roulette": ("oidn", 2, 64),
+    "oidn-2spp-no-roulette": ("oidn", 2, NO_ROULETTE),
     "oidn-2spp": ("oidn", 2, 1),
 }
 
 
-def _scene(denoise: str, spp: int, rr_depth: int = 64):
+def _scene(denoise: str, spp: int, rr_depth: int = NO_ROULETTE):
     from sim.mitsuba_scene import MitsubaScene
     from sim.scene import build_scene_model
     from sim.spec import load_spec
