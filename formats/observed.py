@@ -64,6 +64,12 @@ class Inspection:
     def platform(self) -> str:
         return self.raw.get("probe", {}).get("platform", "none")
 
+    @property
+    def camera_lenses(self) -> int:
+        """The camera's lens count from its datasheet: 2 for a 360° camera of two
+        back-to-back fisheyes stitched into one frame; 1 where not given."""
+        return int(self.raw.get("probe", {}).get("camera_lenses", 1))
+
 
 def observed_dir(path: Path) -> Path:
     """`path/observed` for a dataset, or `path` itself when it holds the observed files."""
@@ -148,6 +154,10 @@ def inspection_from_json(data: dict[str, Any], source: str) -> Inspection:
             raise InputError(
                 f"{source}: field {k!r} must be a positive finite number, got {value!r}"
             )
+    probe = data.get("probe")
+    lenses = probe.get("camera_lenses", 1) if isinstance(probe, dict) else 1
+    if isinstance(lenses, bool) or lenses not in (1, 2):
+        raise InputError(f"{source}: field 'probe.camera_lenses' must be 1 or 2, got {lenses!r}")
     return Inspection(
         section=section,
         diameter=data.get("diameter_m"),

@@ -120,9 +120,10 @@ METHODS: dict[str, Method] = {
         "003 as it was: the same classic OpenCV SfM without the bundle adjustment",
     ),
     "panoramic": panoramic(
-        "paper",
-        "000: 360° video → 9 views as a rigid rig → SfM → dense (a ring of views square to "
-        "the path) → mesh of the depths another pair confirms (Zhang et al.)",
+        "by-camera",
+        "000: 360° video → 12 pitched views (000's 9 for a stitched two-lens camera) as a "
+        "rigid rig → SfM → dense (a ring of views square to the path) → mesh of the depths "
+        "another pair confirms (Zhang et al.)",
         dense="sgbm-ring",
         fuse="tsdf-confirmed",
     ),

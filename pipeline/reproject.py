@@ -70,8 +70,11 @@ class Conf(StageConf):
     axial camera on a pole has it behind (drop back), on a crawler below (drop down), and
     looks along the pipe (widen front). only: one perspective instead of nine (the
     paper's CCTV-like baselines), looking at the wall ("side") or along the pipe
-    ("front"). layout: 000's cube ("cube": nine views as above) or pycolmap.panorama's
-    twelve views at pitches −35°, 0° and 35° ("pitched", preset `pitched-12`)."""
+    ("front"). layout: 000's cube ("cube": nine views as above), pycolmap.panorama's
+    twelve views at pitches −35°, 0° and 35° ("pitched", preset `pitched-12`), or "auto"
+    (preset `by-camera`, the method's): pitched for a one-lens 360° camera, the cube for a
+    stitched two-lens one (inspection.json's probe.camera_lenses), whose seam and
+    parallax the tilted views look across (docs/panoramic.md)."""
 
     size: Literal["auto"] | int = "auto"
     fov_deg: float = Field(90.0, gt=0, lt=180)
@@ -79,11 +82,12 @@ class Conf(StageConf):
     widen: Literal["auto"] | Face | None = "auto"
     widen_deg: float = Field(120.0, gt=0, lt=180)
     only: Literal["side", "front"] | None = None
-    layout: Literal["cube", "pitched"] = "cube"
+    layout: Literal["auto", "cube", "pitched"] = "cube"
 
 
 confs = {
     "paper": Conf(),
+    "by-camera": Conf(layout="auto"),
     "side-view": Conf(only="side"),
     "front-view": Conf(only="front"),
     "pitched-12": Conf(layout="pitched"),
@@ -107,14 +111,24 @@ def side_face(mount: str) -> str:
     return "front" if mount == "transverse" else "right"
 
 
-def resolve_scheme(conf: Conf, mount: str, platform: str) -> dict[str, Any]:
-    """The conf with "auto" and "only" turned into explicit faces for this probe."""
+def layout_for(conf: Conf, lenses: int) -> str:
+    """The layout of a conf for a camera of `lenses` lenses: "auto" takes the pitched
+    twelve for one lens, the cube for a stitched camera."""
+    if conf.layout != "auto":
+        return conf.layout
+    return "pitched" if lenses == 1 else "cube"
+
+
+def resolve_scheme(conf: Conf, mount: str, platform: str, lenses: int = 1) -> dict[str, Any]:
+    """The conf with "auto" and "only" turned into explicit faces and a layout for this
+    probe."""
     out = conf.model_dump()
+    out["layout"] = layout_for(conf, lenses)
     if conf.only is not None:
         face = along_pipe_face(mount) if conf.only == "front" else side_face(mount)
         out.update(views=[face], drop=None, widen=None)
         return out
-    if conf.layout == "pitched":  # pycolmap.panorama's layout drops and widens nothing
+    if out["layout"] == "pitched":  # pycolmap.panorama's layout drops and widens nothing
         out.update(drop=None, widen=None)
         return out
     drop, widen = platform_faces(mount, platform)
@@ -191,7 +205,7 @@ def main(conf: Conf, inputs: dict[str, Path], out_dir: Path) -> Path:
             f"{pano.model.name} {pano.width}x{pano.height}"
         )
     inspection = read_inspection(inputs["inspection"])
-    resolved = resolve_scheme(conf, inspection.mount, inspection.platform)
+    resolved = resolve_scheme(conf, inspection.mount, inspection.platform, inspection.camera_lenses)
     scheme = nine_views(resolved)
     size = view_size(conf, pano)
     cams = {name: pinhole(size, fov) for name, (_, fov) in scheme.items()}

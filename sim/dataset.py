@@ -84,6 +84,7 @@ def inspection_info(spec: Spec) -> dict[str, Any]:
             "leds": spec.probe.leds.count,
             "led_ring_radius_m": spec.probe.leds.ring_radius,
             "platform": spec.probe.platform,
+            "camera_lenses": 1 if spec.probe.camera.stitch is None else 2,
         },
         inserted_length_m=spec.motion.travel(),
         vertical=abs(abs(pipe.inclination) - math.pi / 2) < 1e-6,

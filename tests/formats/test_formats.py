@@ -150,6 +150,12 @@ def test_observed_files_are_checked_on_write_and_on_read(tmp_path):
     assert one_line(err) == "i.json: field 'height_m' must be a positive finite number, got -1"
     with pytest.raises(InputError, match="'width_m' must be a positive finite number, got inf"):
         observed.inspection_from_json({**insp, "width_m": float("inf")}, "i.json")
+    assert read.camera_lenses == 1  # not given: one lens
+    two = observed.inspection_from_json({**insp, "probe": {"camera_lenses": 2}}, "i.json")
+    assert two.camera_lenses == 2
+    with pytest.raises(InputError) as err:
+        observed.inspection_from_json({**insp, "probe": {"camera_lenses": 3}}, "i.json")
+    assert one_line(err) == "i.json: field 'probe.camera_lenses' must be 1 or 2, got 3"
     with pytest.raises(InputError, match=r"'params' must be finite numbers, got params\[1\] = nan"):
         observed.camera_from_json(
             {**cam, "params": [cam["params"][0], float("nan"), *cam["params"][2:]]}, "c.json"

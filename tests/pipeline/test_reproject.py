@@ -146,3 +146,14 @@ def test_the_pitched_layout_is_pycolmap_panoramas_twelve_views():
     assert sorted(pitches) == [-35] * 4 + [0] * 4 + [35] * 4
     assert sorted(y for y, p in zip(yaws, pitches, strict=True) if p == 35) == [45, 135, 225, 315]
     assert sorted(y for y, p in zip(yaws, pitches, strict=True) if p == 0) == [0, 90, 180, 270]
+
+
+def test_the_methods_layout_follows_the_cameras_lenses():
+    conf = confs["by-camera"]
+    one = resolve_scheme(conf, "transverse", "rope", lenses=1)
+    two = resolve_scheme(conf, "transverse", "rope", lenses=2)
+    assert one["layout"] == "pitched" and len(nine_views(one)) == 12
+    assert two["layout"] == "cube" and (two["drop"], two["widen"]) == ("up", "down")
+    assert len(nine_views(two)) == 9
+    # an explicit layout is kept whatever the camera
+    assert resolve_scheme(confs["paper"], "axial", "crawler", lenses=1)["layout"] == "cube"
