@@ -61,8 +61,9 @@ def test_panoramic_runs_every_stage_and_is_scored(panoramic_run):
     assert mesh["square_on_deg"] == 30.0 and mesh["consistent_views"] == 1
     assert mesh["consistency"] == 0.01
     views = json.loads((run / "views.json").read_text())
-    assert len(views["views"]) == 9 and "up" not in views["views"]  # the rope's face dropped
-    assert views["scheme"]["widen"] == "down"
+    # a one-lens camera (tiny-360): pycolmap.panorama's twelve pitched views, none dropped
+    assert len(views["views"]) == 12 and views["scheme"]["layout"] == "pitched"
+    assert views["scheme"]["drop"] is None and views["scheme"]["widen"] is None
     sfm = json.loads((run / "sfm.json").read_text())
     assert sfm["rig"]["intrinsics"] == "fixed" and sfm["rig"]["sensor_from_rig"] == "fixed"
     for name in ("sparse/images.bin", "mesh.ply", "dense.ply", "geometry_heatmap.png"):
