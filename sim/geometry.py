@@ -478,7 +478,9 @@ def build_water(spec: Spec, cl: Centreline, edge: float) -> TriMesh | None:
     xy = np.stack([np.stack([-half, y], -1), np.stack([half, y], -1)], axis=1)  # (n, 2, 2)
     verts = section_world(cl, s, xy).reshape(-1, 3)
     faces = _grid_faces(n, 2)[:, ::-1]  # facing up, toward the section top
-    uv = np.stack(np.meshgrid([0.0, 1.0], s / cl.length, indexing="xy"), -1).reshape(-1, 2)
+    # The water's maps (sim.water) span its own s range, from one water line to the other.
+    v = (s - w.s_start) / max(s_end - w.s_start, 1e-12)
+    uv = np.stack(np.meshgrid([0.0, 1.0], v, indexing="xy"), -1).reshape(-1, 2)
     return TriMesh(verts, faces, uv.astype(np.float32)).with_normals()
 
 

@@ -29,8 +29,8 @@ from .spec import NO_ROULETTE, Spec
 from .wall import WallMaps
 
 SAMPLER = "multijitter"  # at 4 spp about as clean as 16 spp of independent samples
-WATER_COLOUR_CLEAR = np.array([0.02, 0.025, 0.02])
-WATER_COLOUR_MUDDY = np.array([0.16, 0.12, 0.07])
+# Principled's specular is 0.08 x F0 of the dielectric: ((1.33 - 1) / (1.33 + 1))² = 0.02.
+WATER_SPECULAR = 0.25
 LASER_MIN_DEPTH = 3
 GUIDES = "albedo:albedo,normal:sh_normal"  # the guide pass's channels
 
@@ -62,30 +62,23 @@ def _texture(data: np.ndarray) -> dict | float:
     return {"type": "rgb", "value": [float(c) for c in first]}
 
 
-def material_bsdf(maps: WallMaps) -> dict:
+def material_bsdf(maps: WallMaps, specular: float = 0.5) -> dict:
     """Principled BSDF with the atlas maps, bump-mapped by the fine relief, two-sided."""
     principled = {
         "type": "principled",
         "base_color": _texture(maps.albedo),
         "roughness": _texture(maps.roughness),
         "metallic": _texture(maps.metallic),
-        "specular": 0.5,
+        "specular": specular,
     }
     # Heights are metres and UVs span the wall in metres, so scale 1 is physical.
     bump = {"type": "bumpmap", "arbitrary": _bitmap(maps.height), "scale": 1.0, "bsdf": principled}
     return {"type": "twosided", "bsdf": bump}
 
 
-def water_bsdf(spec: Spec) -> dict:
-    t = spec.water.turbidity
-    colour = (1 - t) * WATER_COLOUR_CLEAR + t * WATER_COLOUR_MUDDY
-    return {
-        "type": "roughplastic",
-        "distribution": "ggx",
-        "alpha": 0.03,
-        "int_ior": 1.33,
-        "diffuse_reflectance": {"type": "rgb", "value": colour.tolist()},
-    }
+def water_bsdf(maps: WallMaps) -> dict:
+    """The water surface's maps on a principled BSDF with water's Fresnel (IOR 1.33)."""
+    return material_bsdf(maps, specular=WATER_SPECULAR)
 
 
 def _mesh(name: str, mesh, bsdf: dict):
@@ -243,7 +236,7 @@ def scene_dict(model: SceneModel, laser_pass: bool = False) -> dict:
         "sensor": _sensor(model),
     }
     for surf in model.surfaces:
-        bsdf = water_bsdf(spec) if surf.kind == "water" else material_bsdf(surf.maps)
+        bsdf = water_bsdf(surf.maps) if surf.kind == "water" else material_bsdf(surf.maps)
         d[surf.name] = _mesh(surf.name, surf.mesh, bsdf)
     return d | (_laser(model) if laser_pass else _lights(model)) | _platform(model)
 

@@ -11,10 +11,11 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 
 import numpy as np
 
-from .atlas import AtlasGrid, fraction_of_theta
+from .atlas import AtlasGrid, box_point, fraction_of_theta
 from .colour import rgb8, smoothstep
 from .noise import Patch
 from .seeding import generator, sub_seed
@@ -395,7 +396,27 @@ _LEAF_COLOURS = np.stack(
 )
 
 
-def _leaves(maps: WallMaps, grid: AtlasGrid, spec: Spec, leaves: Leaves, seed: int) -> None:
+@dataclass(frozen=True)
+class LeafPlacement:
+    """Where one leaf lies (s, θ around the wall), how it is turned and how it looks."""
+
+    s: float
+    theta: float
+    angle: float
+    length: float
+    width: float
+    kind: int
+    colour: Array
+    lift: float
+    seed: int
+
+    @property
+    def shape(self) -> tuple[float, float, float, int]:
+        return (self.angle, self.length, self.width, self.kind)
+
+
+def leaf_layout(spec: Spec, leaves: Leaves, seed: int) -> list[LeafPlacement]:
+    """Every leaf of the spec where it fell, seeded: the wall and the water share them."""
     rng = generator(seed)
     s_end = leaves.s_end if leaves.s_end is not None else spec.pipe.length()
     n = leaves.count
@@ -407,14 +428,53 @@ def _leaves(maps: WallMaps, grid: AtlasGrid, spec: Spec, leaves: Leaves, seed: i
     kind = rng.integers(0, 3, n)  # 0 ellipse, 1 pointed (lanceolate), 2 broad (ovate)
     colour = _LEAF_COLOURS[rng.integers(0, len(_LEAF_COLOURS), n)] * rng.uniform(0.75, 1.15, (n, 1))
     lift = np.minimum(rng.uniform(0.0004, 0.001, n), 0.1 * length)
-    for i in range(n):
-        f0 = perimeter_fraction(spec.pipe, float(s[i]), float(theta[i]))
-        half = 0.65 * float(length[i]) + 2 * grid_texel(grid)
-        p = Patch.around(grid, float(s[i]), f0, half, half)
-        if p is None:
-            continue
-        shape = (float(angle[i]), float(length[i]), float(width[i]), int(kind[i]))
-        _leaf(maps, p, (float(s[i]), f0), shape, (colour[i], float(lift[i])), sub_seed(seed, i))
+    return [
+        LeafPlacement(
+            float(s[i]),
+            float(theta[i]),
+            float(angle[i]),
+            float(length[i]),
+            float(width[i]),
+            int(kind[i]),
+            colour[i],
+            float(lift[i]),
+            sub_seed(seed, i),
+        )
+        for i in range(n)
+    ]
+
+
+def section_point(pipe: Pipe, s: float, theta: float) -> tuple[float, float]:
+    """The wall's point at angle θ of the section at s (x right, y up; nominal, not oval)."""
+    w, h = section_size_at(pipe, s)
+    if pipe.section == "round":
+        return 0.5 * w * math.sin(theta), 0.5 * w * math.cos(theta)
+    x, y = box_point(np.asarray(perimeter_fraction(pipe, s, theta)), w, h)
+    return float(x), float(y)
+
+
+def under_water(spec: Spec, s: float, theta: float) -> bool:
+    """Whether the wall at (s, θ) lies below the surface of the spec's standing water."""
+    w = spec.water
+    if w is None or s < w.s_start or (w.s_end is not None and s > w.s_end):
+        return False
+    _, h = section_size_at(spec.pipe, s)
+    return section_point(spec.pipe, s, theta)[1] < -h / 2 + w.depth
+
+
+def paint_leaf(maps: WallMaps, grid: AtlasGrid, leaf: LeafPlacement, f0: float) -> None:
+    """One leaf at its s and perimeter fraction f0 of ``grid`` (the wall's or the water's)."""
+    half = 0.65 * leaf.length + 2 * grid_texel(grid)
+    p = Patch.around(grid, leaf.s, f0, half, half)
+    if p is not None:
+        _leaf(maps, p, (leaf.s, f0), leaf.shape, (leaf.colour, leaf.lift), leaf.seed)
+
+
+def _leaves(maps: WallMaps, grid: AtlasGrid, spec: Spec, leaves: Leaves, seed: int) -> None:
+    """The leaves on the wall; those that fell on the water float (sim.water paints them)."""
+    for leaf in leaf_layout(spec, leaves, seed):
+        if not under_water(spec, leaf.s, leaf.theta):
+            paint_leaf(maps, grid, leaf, perimeter_fraction(spec.pipe, leaf.s, leaf.theta))
 
 
 def _leaf_halfwidth(t: Array, kind: int) -> Array:
@@ -473,6 +533,11 @@ def _leaf(
 # --------------------------------------------------------------------------- entry
 
 
+def leaves_seed(paint_seed: int) -> int:
+    """The seed of the leaves' layout under the scene's paint seed (the water's too)."""
+    return sub_seed(paint_seed, "leaves")
+
+
 def paint_features(maps: WallMaps, grid: AtlasGrid, spec: Spec, seed: int) -> None:
     """Paint the spec's defects, deposits and leaves onto ``maps`` (in place).
 
@@ -486,7 +551,7 @@ def paint_features(maps: WallMaps, grid: AtlasGrid, spec: Spec, seed: int) -> No
     for i, dep in enumerate(spec.deposits):
         _deposit(maps, grid, spec, dep, sub_seed(seed, "deposit", i))
     if spec.leaves is not None:
-        _leaves(maps, grid, spec, spec.leaves, sub_seed(seed, "leaves"))
+        _leaves(maps, grid, spec, spec.leaves, leaves_seed(seed))
     for i, d in openings:
         _DEFECTS[d.type](maps, grid, spec, d, sub_seed(seed, "defect", i))
     log.debug("painted %d defects, %d deposits", len(spec.defects), len(spec.deposits))

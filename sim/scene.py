@@ -20,10 +20,11 @@ from .centreline import Centreline, build_centreline
 from .geometry import TriMesh, atlas_grid, build_cap, build_wall, build_water, mesh_edge
 from .lighting import led_poses, travel_axes
 from .motion import Trajectory, make_trajectory
-from .paint import paint_features
+from .paint import leaves_seed, paint_features
 from .seeding import stream_seed
 from .spec import Spec
 from .wall import WallMaps, make_wall_maps
+from .water import make_water_maps, water_grid
 
 log = logging.getLogger(__name__)
 
@@ -67,7 +68,8 @@ def build_scene_model(spec: Spec) -> SceneModel:
         "wall atlas %d x %d px (%.3g px/mm)", grid.width_px, grid.height_px, grid.px_per_m / 1e3
     )
     maps = make_wall_maps(spec.wall, grid, stream_seed(spec.seed, "wall"))
-    paint_features(maps, grid, spec, stream_seed(spec.seed, "paint"))
+    paint_seed = stream_seed(spec.seed, "paint")
+    paint_features(maps, grid, spec, paint_seed)
     edge = mesh_edge(cl)
     wall = build_wall(spec, cl, grid, maps.displacement, edge)
     log.info("wall mesh: %d vertices, %d faces", len(wall.vertices), len(wall.faces))
@@ -80,7 +82,11 @@ def build_scene_model(spec: Spec) -> SceneModel:
             surfaces.append(Surface(name, "cap", build_cap(spec, cl, at_end), cap_maps))
     water = build_water(spec, cl, edge * 4)
     if water is not None:
-        surfaces.append(Surface("water", "water", water))
+        wgrid = water_grid(spec, cl)
+        wmaps = make_water_maps(
+            spec, cl, wgrid, stream_seed(spec.seed, "water"), leaves_seed(paint_seed)
+        )
+        surfaces.append(Surface("water", "water", water, wmaps))
     return SceneModel(
         spec=spec,
         centreline=cl,

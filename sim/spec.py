@@ -236,10 +236,20 @@ class Water(_Model):
     s_start: Length = Field(0.0, description="Where the water begins along s.", ge=0)
     s_end: Length | None = Field(None, description="Where it ends (default: the pipe end).", gt=0)
     turbidity: float = Field(0.6, description="0 = clear, 1 = opaque brown.", ge=0, le=1)
+    floating: float = Field(
+        0.5,
+        description=(
+            "What floats on it, 0 (a clean surface) to 1 (scummy): a film, foam, bits of "
+            "debris; leaves that fall on the water float on it."
+        ),
+        ge=0,
+        le=1,
+    )
 
 
 class Leaves(_Model):
-    """Fallen leaves lying on the bottom: painted into the atlas with a slight bulge."""
+    """Fallen leaves lying on the bottom: painted into the atlas with a slight bulge (those
+    that fall on standing water float on it, painted onto the water)."""
 
     count: int = Field(description="Number of leaves.", ge=1)
     size: Length = Field(description="Typical leaf length.", gt=0)
