@@ -203,8 +203,9 @@ def keep_if_closer(move: np.ndarray, info: dict, before, after, tau: float) -> b
 
 
 def signed_deviation(points: np.ndarray, truth: Truth) -> np.ndarray:
-    """Distance to the truth surface, signed + outside the wall, − inside it."""
-    near, distance = closest_points(points, *truth.surface())
+    """Distance to the truth surface the camera sees (the wall, and standing water's
+    surface where there is any), signed + outside the wall (or below the water), − inside."""
+    near, distance = closest_points(points, *truth.seen_surface())
     outward = near - truth.nearest_centreline_points(near)
     return np.sign(np.einsum("ij,ij->i", points - near, outward)) * distance
 

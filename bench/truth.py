@@ -143,6 +143,23 @@ class Truth:
             self._cache["surface"] = (np.asarray(mesh.vertices), np.asarray(mesh.triangles))
         return self._cache["surface"]
 
+    def seen_surface(self) -> tuple[np.ndarray, np.ndarray]:
+        """What the camera can see of the scene: the wall and, where the dataset has
+        standing water, the water's surface (a point reconstructed on the water is a true
+        point of the scene, not a wall point 10 mm off); read once."""
+        if "seen_surface" not in self._cache:
+            vertices, triangles = self.surface()
+            water = self.root / DATASET.water
+            if water.is_file():
+                import open3d as o3d
+
+                mesh = o3d.io.read_triangle_mesh(str(water))
+                wv, wt = np.asarray(mesh.vertices), np.asarray(mesh.triangles)
+                vertices = np.concatenate([vertices, wv])
+                triangles = np.concatenate([triangles, wt + len(self.surface()[0])])
+            self._cache["seen_surface"] = (vertices, triangles)
+        return self._cache["seen_surface"]
+
     def triangle_s(self) -> tuple[np.ndarray, float]:
         """Where along the centreline each truth triangle's centroid projects, and the
         longest triangle edge (how far a triangle reaches past its centroid's s); once."""

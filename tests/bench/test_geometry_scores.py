@@ -230,3 +230,36 @@ def test_icp_does_not_slide_a_reconstruction_along_a_smooth_pipe():
     move, info = icp_refine(points + [0, 0, 0.1], target, normals, tau=8e-4)
     assert np.isfinite(move).all()
     assert np.linalg.norm(move[:3, 3]) < 8e-4  # within τ: nothing observed it
+
+
+def test_a_point_on_standing_water_is_measured_to_the_water_not_to_the_wall_below(
+    tiny_dataset, tmp_path
+):
+    import shutil
+
+    from bench.geometry import signed_deviation
+    from formats.layout import DATASET
+    from formats.ply import write_mesh_ply
+
+    wet = tmp_path / "wet"
+    shutil.copytree(tiny_dataset, wet)
+    dry_truth = load_truth(tiny_dataset)
+    cl = dry_truth.centreline
+    points, ups = np.asarray(cl["points"]), np.asarray(cl["ups"])
+    tangents = np.asarray(cl["tangents"])
+    radius, depth = 0.010, 0.003
+    half = math.sqrt(radius**2 - (radius - depth) ** 2)
+    k = len(points) // 2
+    centre = points[k] - ups[k] * (radius - depth)  # the water's surface on the axis
+    side = np.cross(tangents[k], ups[k])
+    corners = [centre + a * side * half + b * tangents[k] * 0.004 for a in (-1, 1) for b in (-1, 1)]
+    write_mesh_ply(
+        wet / DATASET.truth / DATASET.water, np.array(corners), np.array([[0, 1, 3], [0, 3, 2]])
+    )
+    on_water = centre + np.outer(np.linspace(-0.5, 0.5, 5), side * half)
+    below = on_water - 0.0005 * ups[k]
+    dry = signed_deviation(on_water, dry_truth)
+    seen = signed_deviation(np.concatenate([on_water, below]), load_truth(wet))
+    assert np.all(np.abs(dry) > 0.5 * depth)  # the wall lies a few mm below
+    assert np.abs(seen[:5]).max() < 1e-6
+    assert seen[5:] == pytest.approx(0.0005, abs=1e-6)  # below the water is outside
