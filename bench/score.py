@@ -309,6 +309,24 @@ def seen_wall_fraction(
     return visibility.block_fraction(rows, cols, seen, shape, block)
 
 
+def submerged_wall(truth: Truth, px_per_m: float, width: int, shape: tuple[int, int]):
+    """Which cells of the atlas grid (at `px_per_m`, `width` columns, `shape`) lie under
+    standing water: the camera sees the water's surface there, not the wall the atlas
+    paints, so no panorama can match the atlas in them. None without water."""
+    if truth.water() is None or not shape[0] * shape[1]:
+        return None
+    block = max(1, math.ceil(math.sqrt(shape[0] * shape[1] / SEEN_CELLS)))
+    s0 = truth.atlas_info["s_start_m"]
+    points, _ = truth_wall_samples(truth, s0, s0 + shape[0] / px_per_m, block / px_per_m / 2)
+    # Straight up (gravity is −Z) from a wall point under water, the water's surface.
+    up = np.broadcast_to([0.0, 0.0, 1.0], points.shape)
+    wet = np.isfinite(visibility.mesh_caster(*truth.water())(points, up))
+    rows = np.floor((truth.project_to_centreline(points) - s0) * px_per_m).astype(int)
+    cols = np.floor(truth.fraction_of(points) * width).astype(int) % width
+    sampled = visibility.block_fraction(rows, cols, np.zeros(len(wet)), shape, block) < 0.5
+    return sampled & (visibility.block_fraction(rows, cols, wet, shape, block) > 0.5)
+
+
 def panorama_metrics(
     truth: Truth, pano: Panorama, s_range, scale: float = 1.0
 ) -> tuple[list[Metric], Any]:
@@ -326,6 +344,9 @@ def panorama_metrics(
     atlas = pano_metrics.resample_to(truth.atlas(), atlas_info["px_per_m"], px, width)
     sigma = LOCAL_NORMALISATION_M * px
     a_norm = pano_metrics.normalise_local(pano_metrics.grey(atlas), sigma)
+    wet = submerged_wall(truth, px, width, a_norm.shape)
+    if wet is not None:  # compared on the dry wall only
+        a_norm = np.where(wet, 0.0, a_norm)
     p_norm = pano_metrics.normalise_local(pano_metrics.grey(rgba), sigma, covered)
     row, col, peak = pano_metrics.global_shift(p_norm, a_norm)
     # Coverage of the traversed wall, on the atlas grid at the panorama's pitch.
@@ -356,9 +377,13 @@ def panorama_metrics(
         # -1: the picture's contrast is the albedo's inverted (metal walls)
         "polarity": polarity,
     }
-    metrics.append(Metric("panorama.ncc", abs(pano_metrics.ncc(p_norm, aligned, covered)), params))
+    dry = covered
+    if wet is not None:
+        dry = covered & ~pano_metrics.aligned_atlas(wet, (row, col), p_norm.shape)
+        params["submerged_share_excluded"] = float(1 - dry.sum() / max(covered.sum(), 1))
+    metrics.append(Metric("panorama.ncc", abs(pano_metrics.ncc(p_norm, aligned, dry)), params))
     disp = pano_metrics.patch_displacements(
-        p_norm, covered, aligned, patch=PATCH_PX, stride=STRIDE_PX, polarity=polarity
+        p_norm, dry, aligned, patch=PATCH_PX, stride=STRIDE_PX, polarity=polarity
     )
     disp = pano_metrics.median_filtered(disp, STRIDE_PX, width, DISPLACEMENT_MEDIAN_PATCHES)
     if not len(disp.d_row):

@@ -149,16 +149,24 @@ class Truth:
         point of the scene, not a wall point 10 mm off); read once."""
         if "seen_surface" not in self._cache:
             vertices, triangles = self.surface()
-            water = self.root / DATASET.water
-            if water.is_file():
-                import open3d as o3d
-
-                mesh = o3d.io.read_triangle_mesh(str(water))
-                wv, wt = np.asarray(mesh.vertices), np.asarray(mesh.triangles)
+            if self.water() is not None:
+                wv, wt = self.water()
+                triangles = np.concatenate([triangles, wt + len(vertices)])
                 vertices = np.concatenate([vertices, wv])
-                triangles = np.concatenate([triangles, wt + len(self.surface()[0])])
             self._cache["seen_surface"] = (vertices, triangles)
         return self._cache["seen_surface"]
+
+    def water(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Standing water's surface (vertices, triangles), or None where there is none."""
+        if "water" not in self._cache:
+            path, mesh = self.root / DATASET.water, None
+            if path.is_file():
+                import open3d as o3d
+
+                m = o3d.io.read_triangle_mesh(str(path))
+                mesh = (np.asarray(m.vertices), np.asarray(m.triangles))
+            self._cache["water"] = mesh
+        return self._cache["water"]
 
     def triangle_s(self) -> tuple[np.ndarray, float]:
         """Where along the centreline each truth triangle's centroid projects, and the

@@ -263,3 +263,43 @@ def test_a_point_on_standing_water_is_measured_to_the_water_not_to_the_wall_belo
     assert np.all(np.abs(dry) > 0.5 * depth)  # the wall lies a few mm below
     assert np.abs(seen[:5]).max() < 1e-6
     assert seen[5:] == pytest.approx(0.0005, abs=1e-6)  # below the water is outside
+
+
+def test_the_wall_under_standing_water_is_found_on_the_atlas_grid(tiny_dataset, tmp_path):
+    """A water sheet 3 mm deep in the 20 mm pipe from s = 20 to 80 mm covers the arc
+    where the wall lies below it: arccos(1 − d/r)/π of the perimeter, around the bottom."""
+    import shutil
+
+    from bench.score import submerged_wall
+    from formats.layout import DATASET
+    from formats.ply import write_mesh_ply
+
+    wet = tmp_path / "wet"
+    shutil.copytree(tiny_dataset, wet)
+    truth = load_truth(tiny_dataset)
+    cl = truth.centreline
+    points, ups = np.asarray(cl["points"]), np.asarray(cl["ups"])
+    tangents = np.asarray(cl["tangents"])
+    radius, depth = 0.010, 0.003
+    half = math.sqrt(radius**2 - (radius - depth) ** 2)
+    s_start = truth.atlas_info["s_start_m"]
+    ends = [int(np.argmin(np.abs(np.asarray(cl["s"]) - s))) for s in (0.020, 0.080)]
+    corners = []
+    for k in ends:
+        centre = points[k] - ups[k] * (radius - depth)
+        side = np.cross(tangents[k], ups[k])
+        corners += [centre - side * half, centre + side * half]
+    write_mesh_ply(
+        wet / DATASET.truth / DATASET.water, np.array(corners), np.array([[0, 2, 3], [0, 3, 1]])
+    )
+    px, width = 2000.0, 128
+    shape = (int(0.1 * px), width)
+    assert submerged_wall(truth, px, width, shape) is None  # a dry dataset
+    mask = submerged_wall(load_truth(wet), px, width, shape)
+    rows = (np.arange(shape[0]) + 0.5) / px + s_start
+    inside = mask[(rows > 0.025) & (rows < 0.075)]
+    expected = math.acos(1 - depth / radius) / math.pi
+    assert inside.mean() == pytest.approx(expected, abs=0.03)
+    cols = np.nonzero(inside.any(0))[0]
+    assert abs(cols.mean() - width / 2) < 3  # around the bottom, θ = 180°
+    assert not mask[(rows < 0.015) | (rows > 0.085)].any()
