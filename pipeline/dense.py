@@ -70,6 +70,9 @@ class Conf(StageConf):
     (`stereo.static_pixels`: a crawler's body) masked out; views that are mostly mask
     (`ring_min_valid`) are skipped; each panorama is paired with its first
     `ring_partners` partners (two did not help on cement-reducer: F 0.688 either way).
+    ring_width_px: a panorama wider than this is shrunk to it (pixel areas averaged)
+    before its ring views are cut, so that SGBM's block and penalties, set in pixels,
+    cover as much wall as at that width (None: the panorama's own pixel).
     flatten (ring views only; on in `sgbm-ring`): the views are matched after dividing
     each panorama by the light that rides with the camera (`stereo.camera_shading`: the
     LEDs' fall-off and their highlight), which SGBM otherwise matches where the wall is
@@ -88,6 +91,7 @@ class Conf(StageConf):
     ring_along_deg: float | None = Field(None, gt=0, lt=180)
     ring_min_valid: float = Field(0.2, ge=0, le=1)
     ring_partners: int = Field(1, ge=1)
+    ring_width_px: int | None = Field(None, ge=64)
     flatten: bool = False
 
     @model_validator(mode="after")
@@ -209,11 +213,11 @@ def view_depths(conf: Conf, inputs: dict[str, Path], poses: dict, size: float, z
 def ring_depths(conf: Conf, inputs: dict[str, Path], poses: dict, size: float, z_range):
     """(stem, frame, partner, view, depth, colour, pair) of rings of views cut straight
     from the panoramas, square to each baseline (Conf.views = "ring")."""
-    pano = read_camera(inputs["camera"])
+    pano, read = shrunk_reader(read_camera(inputs["camera"]), conf.ring_width_px)
     frames = Path(inputs["frames"])
     names = list(poses)
     sample = names[:: max(1, len(names) // MASK_FRAMES)]
-    sampled = [read_png(frames / n) for n in sample]
+    sampled = [read(frames / n) for n in sample]
     still = static_pixels(sampled)
     log.info("dense: %.1f %% of the panorama rides with the camera", 100 * still.mean())
     shade = camera_shading(sampled) if conf.flatten else None
@@ -222,10 +226,26 @@ def ring_depths(conf: Conf, inputs: dict[str, Path], poses: dict, size: float, z
         poses, conf.baseline_sizes * size, conf.max_baseline_sizes * size, conf.ring_partners
     )
     for a, b in pairs:
-        images = read_png(frames / a), read_png(frames / b)
+        images = read(frames / a), read(frames / b)
         rings = ring_pair(conf, pano, images, (poses[a], poses[b]), (still, shade), z_range)
         for k, depth, pair, colour in rings:
             yield f"{Path(a).stem}-{Path(b).stem}-ring{k}", a, b, f"ring{k}", depth, colour, pair
+
+
+def shrunk_reader(pano, width_px: int | None):
+    """(the panorama camera, read(path) -> the panorama), both shrunk to `width_px` where
+    the panorama is wider (pixel areas averaged)."""
+    if width_px is None or pano.width <= width_px:
+        return pano, read_png
+    import cv2
+    import pycolmap
+
+    size = (width_px, round(pano.height * width_px / pano.width))
+    log.info("dense: ring views cut from the panoramas shrunk to %d×%d", *size)
+    # An equirectangular camera has no parameters but its size (pycolmap's rescale
+    # aborts on it).
+    small = pycolmap.Camera(model="EQUIRECTANGULAR", width=size[0], height=size[1], params=[])
+    return small, lambda path: cv2.resize(read_png(path), size, interpolation=cv2.INTER_AREA)
 
 
 def ring_pair(conf: Conf, pano, images, poses, camera_fixed: tuple, z_range):

@@ -277,3 +277,24 @@ def test_flattening_is_refused_for_the_reprojected_views_it_would_not_touch():
     with pytest.raises(ValidationError, match="flatten: only the ring views"):
         Conf(views="reprojected", flatten=True)
     assert Conf(views="ring", flatten=True).flatten
+
+
+def test_ring_views_of_a_panorama_wider_than_the_cap_are_cut_from_it_shrunk(tmp_path):
+    import pycolmap
+
+    from formats.images import write_png
+    from pipeline.dense import shrunk_reader
+
+    rng = np.random.default_rng(5)
+    image = rng.integers(0, 256, (256, 512, 3), dtype=np.uint8)
+    write_png(tmp_path / "p.png", image)
+    pano = pycolmap.Camera(model="EQUIRECTANGULAR", width=512, height=256, params=[])
+    same, read = shrunk_reader(pano, None)
+    assert same is pano and np.array_equal(read(tmp_path / "p.png"), image)
+    assert shrunk_reader(pano, 1024)[0] is pano  # narrower than the cap: as it is
+    small, read = shrunk_reader(pano, 256)
+    assert (small.width, small.height) == (256, 128)
+    shrunk = read(tmp_path / "p.png")
+    # Each pixel is the mean of the 2 × 2 it replaces.
+    blocks = image.reshape(128, 2, 256, 2, 3).astype(float).mean((1, 3))
+    assert shrunk.shape == (128, 256, 3) and np.abs(shrunk - blocks).max() <= 1
