@@ -101,7 +101,10 @@ class Conf(StageConf):
         return self
 
 
-confs = {"sgbm": Conf(), "sgbm-ring": Conf(views="ring", flatten=True)}
+# The ring's pixel at 1920 columns (000's presets render there): on panoramas of 3840×1920
+# it kept F (brick-well 0.995 → 0.993) or raised it (pvc-drain's first 40 frames 0.932 →
+# 0.964) at a third to a quarter of the dense stage's and the fusion's time.
+confs = {"sgbm": Conf(), "sgbm-ring": Conf(views="ring", flatten=True, ring_width_px=1920)}
 
 
 def view_pose(world_from_pano: np.ndarray, cam_from_rig: np.ndarray) -> np.ndarray:
