@@ -41,6 +41,17 @@ class WallMaps:
     # to the edge (stainless-80mm's rims showed the laser stripe fading a line or two early).
     opening: Array | None = None
 
+    @classmethod
+    def blank(cls, h: int, w: int) -> WallMaps:
+        """Maps of h × w texels, all zero, for a painter to fill."""
+        return cls(
+            albedo=np.zeros((h, w, 3), np.float32),
+            roughness=np.zeros((h, w), np.float32),
+            metallic=np.zeros((h, w), np.float32),
+            height=np.zeros((h, w), np.float32),
+            displacement=np.zeros((h, w), np.float32),
+        )
+
 
 def atlas_albedo(maps: WallMaps) -> Array:
     """The wall's albedo as the truth atlas records it: black where it is cut away."""
@@ -66,13 +77,7 @@ def _joints(p: Patch, surf: Surface, spacing: float) -> None:
 def make_wall_maps(wall: Wall, grid: AtlasGrid, seed: int) -> WallMaps:
     """Base material maps of the whole atlas grid for ``wall`` (no scene features)."""
     h, w = grid.height_px, grid.width_px
-    maps = WallMaps(
-        albedo=np.empty((h, w, 3), np.float32),
-        roughness=np.empty((h, w), np.float32),
-        metallic=np.empty((h, w), np.float32),
-        height=np.empty((h, w), np.float32),
-        displacement=np.zeros((h, w), np.float32),
-    )
+    maps = WallMaps.blank(h, w)
     recipe = MATERIALS[wall.material].recipe
     rich = float(np.clip(wall.richness_value(), 0.0, 1.0))
     colour = None if wall.colour is None else np.asarray(wall.colour, np.float32)

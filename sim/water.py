@@ -112,13 +112,7 @@ def make_water_maps(
     """Material maps of the water surface: colour, film, foam, debris and floating leaves
     (``leaves_seed``: the layout's seed, the wall painter's, which leaves these out)."""
     h, w = grid.height_px, grid.width_px
-    maps = WallMaps(
-        albedo=np.empty((h, w, 3), np.float32),
-        roughness=np.empty((h, w), np.float32),
-        metallic=np.zeros((h, w), np.float32),
-        height=np.zeros((h, w), np.float32),
-        displacement=np.zeros((h, w), np.float32),
-    )
+    maps = WallMaps.blank(h, w)
     step = max(1, _CHUNK_TEXELS // max(w, 1))
     for r0 in range(0, h, step):
         p = Patch.rows(grid, r0, min(h, r0 + step))
