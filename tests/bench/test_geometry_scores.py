@@ -232,35 +232,48 @@ def test_icp_does_not_slide_a_reconstruction_along_a_smooth_pipe():
     assert np.linalg.norm(move[:3, 3]) < 8e-4  # within τ: nothing observed it
 
 
-def test_a_point_on_standing_water_is_measured_to_the_water_not_to_the_wall_below(
-    tiny_dataset, tmp_path
-):
+RADIUS, DEPTH = 0.010, 0.003  # tiny's bore, and the water sheets below
+
+
+def water_sheet(dataset, out, s0: float, s1: float) -> dict:
+    """A copy of `dataset` at `out` with a flat water sheet DEPTH deep from s0 to s1; the
+    sheet's centre, sideways axis, half-width and up at its middle."""
     import shutil
 
-    from bench.geometry import signed_deviation
     from formats.layout import DATASET
     from formats.ply import write_mesh_ply
 
-    wet = tmp_path / "wet"
-    shutil.copytree(tiny_dataset, wet)
-    dry_truth = load_truth(tiny_dataset)
-    cl = dry_truth.centreline
+    shutil.copytree(dataset, out)
+    cl = load_truth(dataset).centreline
     points, ups = np.asarray(cl["points"]), np.asarray(cl["ups"])
-    tangents = np.asarray(cl["tangents"])
-    radius, depth = 0.010, 0.003
-    half = math.sqrt(radius**2 - (radius - depth) ** 2)
-    k = len(points) // 2
-    centre = points[k] - ups[k] * (radius - depth)  # the water's surface on the axis
-    side = np.cross(tangents[k], ups[k])
-    corners = [centre + a * side * half + b * tangents[k] * 0.004 for a in (-1, 1) for b in (-1, 1)]
-    write_mesh_ply(
-        wet / DATASET.truth / DATASET.water, np.array(corners), np.array([[0, 1, 3], [0, 3, 2]])
-    )
+    tangents, s = np.asarray(cl["tangents"]), np.asarray(cl["s"])
+    half = math.sqrt(RADIUS**2 - (RADIUS - DEPTH) ** 2)
+    corners, across = [], []
+    for at in (s0, (s0 + s1) / 2, s1):
+        k = int(np.argmin(np.abs(s - at)))
+        centre = points[k] - ups[k] * (RADIUS - DEPTH)  # the water's surface on the axis
+        side = np.cross(tangents[k], ups[k])
+        corners += [centre - side * half, centre + side * half]
+        across.append({"centre": centre, "side": side, "half": half, "up": ups[k]})
+    faces = np.array([[0, 2, 3], [0, 3, 1], [2, 4, 5], [2, 5, 3]])
+    write_mesh_ply(out / DATASET.truth / DATASET.water, np.array(corners), faces)
+    return across[1]
+
+
+def test_a_point_on_standing_water_is_measured_to_the_water_not_to_the_wall_below(
+    tiny_dataset, tmp_path
+):
+    from bench.geometry import signed_deviation
+
+    dry_truth = load_truth(tiny_dataset)
+    s_mid = float(np.median(dry_truth.centreline["s"]))
+    w = water_sheet(tiny_dataset, tmp_path / "wet", s_mid - 0.004, s_mid + 0.004)
+    centre, side, half, up = w["centre"], w["side"], w["half"], w["up"]
     on_water = centre + np.outer(np.linspace(-0.5, 0.5, 5), side * half)
-    below = on_water - 0.0005 * ups[k]
+    below = on_water - 0.0005 * up
     dry = signed_deviation(on_water, dry_truth)
-    seen = signed_deviation(np.concatenate([on_water, below]), load_truth(wet))
-    assert np.all(np.abs(dry) > 0.5 * depth)  # the wall lies a few mm below
+    seen = signed_deviation(np.concatenate([on_water, below]), load_truth(tmp_path / "wet"))
+    assert np.all(np.abs(dry) > 0.5 * DEPTH)  # the wall lies a few mm below
     assert np.abs(seen[:5]).max() < 1e-6
     assert seen[5:] == pytest.approx(0.0005, abs=1e-6)  # below the water is outside
 
@@ -268,37 +281,18 @@ def test_a_point_on_standing_water_is_measured_to_the_water_not_to_the_wall_belo
 def test_the_wall_under_standing_water_is_found_on_the_atlas_grid(tiny_dataset, tmp_path):
     """A water sheet 3 mm deep in the 20 mm pipe from s = 20 to 80 mm covers the arc
     where the wall lies below it: arccos(1 − d/r)/π of the perimeter, around the bottom."""
-    import shutil
-
     from bench.score import submerged_wall
-    from formats.layout import DATASET
-    from formats.ply import write_mesh_ply
 
-    wet = tmp_path / "wet"
-    shutil.copytree(tiny_dataset, wet)
     truth = load_truth(tiny_dataset)
-    cl = truth.centreline
-    points, ups = np.asarray(cl["points"]), np.asarray(cl["ups"])
-    tangents = np.asarray(cl["tangents"])
-    radius, depth = 0.010, 0.003
-    half = math.sqrt(radius**2 - (radius - depth) ** 2)
     s_start = truth.atlas_info["s_start_m"]
-    ends = [int(np.argmin(np.abs(np.asarray(cl["s"]) - s))) for s in (0.020, 0.080)]
-    corners = []
-    for k in ends:
-        centre = points[k] - ups[k] * (radius - depth)
-        side = np.cross(tangents[k], ups[k])
-        corners += [centre - side * half, centre + side * half]
-    write_mesh_ply(
-        wet / DATASET.truth / DATASET.water, np.array(corners), np.array([[0, 2, 3], [0, 3, 1]])
-    )
+    water_sheet(tiny_dataset, tmp_path / "wet", 0.020, 0.080)
     px, width = 2000.0, 128
     shape = (int(0.1 * px), width)
     assert submerged_wall(truth, px, width, shape) is None  # a dry dataset
-    mask = submerged_wall(load_truth(wet), px, width, shape)
+    mask = submerged_wall(load_truth(tmp_path / "wet"), px, width, shape)
     rows = (np.arange(shape[0]) + 0.5) / px + s_start
     inside = mask[(rows > 0.025) & (rows < 0.075)]
-    expected = math.acos(1 - depth / radius) / math.pi
+    expected = math.acos(1 - DEPTH / RADIUS) / math.pi
     assert inside.mean() == pytest.approx(expected, abs=0.03)
     cols = np.nonzero(inside.any(0))[0]
     assert abs(cols.mean() - width / 2) < 3  # around the bottom, θ = 180°
